@@ -1,0 +1,10 @@
+#include "libs/core/status.h"
+
+namespace cosafe::core {
+
+absl::Status Annotate(const absl::Status& status, absl::string_view context) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
+}
+
+}  // namespace cosafe::core
