@@ -28,6 +28,9 @@ if(COSAFE_NATIVE)
   add_compile_options(-march=native)
 endif()
 
+if(EXISTS ${PROJECT_SOURCE_DIR}/proto/CMakeLists.txt)
+  add_subdirectory(proto)
+endif()
 add_subdirectory(libs)
 add_subdirectory(apps)
 

@@ -1,4 +1,6 @@
-add_subdirectory(core)
-add_subdirectory(safety)
-add_subdirectory(sim)
-add_subdirectory(metrics)
+# Pure libraries, in dependency order.
+foreach(lib core safety sim metrics nn rl)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt)
+    add_subdirectory(${lib})
+  endif()
+endforeach()

@@ -22,6 +22,11 @@ PACKAGES=(
   # network namespaces for DDS tests
   iproute2 util-linux
 )
+if [ "${1:-}" = "--bench" ]; then
+  # PyTorch side of the side-by-side benchmark (Debian's torch uses the
+  # system OpenBLAS through libblas.so.3).
+  PACKAGES+=(python3-torch python3-numpy libopenblas0-pthread)
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

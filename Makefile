@@ -1,0 +1,37 @@
+# Thin wrapper over the CMake presets. Every target sets up first (a no-op
+# when the packages are installed), so one command works on a fresh
+# Debian 12 machine.
+PRESET ?= release
+BUILD  := build/$(PRESET)
+JOBS   ?= $(shell nproc)
+
+.PHONY: all setup configure build test test-asan bench demo clean
+
+all: build
+
+setup:
+	@bash tools/setup.sh
+
+configure: setup
+	@cmake --preset $(PRESET) > /dev/null
+
+build: configure
+	@cmake --build $(BUILD) -j $(JOBS)
+
+# Every test: unit, integration, system and slow labels.
+test: build
+	@ctest --test-dir $(BUILD) -j $(JOBS) --output-on-failure --timeout 900
+
+# The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
+test-asan:
+	@$(MAKE) --no-print-directory test PRESET=asan
+
+bench: build
+	@$(BUILD)/bench/cosafe-bench --benchmark_counters_tabular=true $(BENCH_ARGS)
+
+# The main job: a world simulation with its summary.
+demo: build
+	@$(BUILD)/apps/cosafe-demo $(DEMO_ARGS)
+
+clean:
+	@rm -rf build
