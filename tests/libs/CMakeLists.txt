@@ -1,5 +1,5 @@
 foreach(lib core safety sim metrics nn rl)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt AND TARGET cosafe::${lib})
     add_subdirectory(${lib})
   endif()
 endforeach()
