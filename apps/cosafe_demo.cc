@@ -45,7 +45,7 @@ absl::Status WriteTrialSvg(const sim::MultiAgentWorld& world, const std::string&
   SvgFigure figure;
   figure.world_max = world.options().field_size;
   figure.title = absl::StrCat("trial 0: ", world.num_agents(),
-                              " PD-CBF agents; dashed = solo path; circles = D_s at closest approach");
+                              " PD-CBF agents; dashed = solo path; circles of radius D_s/2 at the closest approach");
   // Closest approach step over all pairs, for the safety circles.
   const int steps = world.step_count();
   int closest = 0;

@@ -1,5 +1,6 @@
 #include "libs/sim/space.h"
 
+#include <algorithm>
 #include <cmath>
 #include <utility>
 

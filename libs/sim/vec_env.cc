@@ -6,6 +6,17 @@
 #include "libs/core/status.h"
 
 namespace cosafe::sim {
+namespace {
+
+// Prefixes "<what>env[i]: " to a failed status. Builds the string only on
+// failure: the hot path must not allocate ("auto-reset env[12]" is longer
+// than the small-string buffer).
+absl::Status AnnotateEnv(absl::Status status, const char* what, int i) {
+  if (status.ok()) return status;
+  return core::Annotate(status, absl::StrCat(what, "env[", i, "]"));
+}
+
+}  // namespace
 
 absl::StatusOr<std::unique_ptr<VecEnv>> VecEnv::Create(const EnvFactory& factory,
                                                        const VecEnvOptions& options) {
@@ -37,8 +48,7 @@ absl::Status VecEnv::Reset(Eigen::MatrixXd* observations) {
   observations->resize(obs_dim, num_envs());
   for (int i = 0; i < num_envs(); ++i) {
     COSAFE_RETURN_IF_ERROR(
-        core::Annotate(envs_[static_cast<size_t>(i)]->Reset(NextEpisodeSeed(i), &obs_scratch_),
-                       absl::StrCat("env[", i, "]")));
+        AnnotateEnv(envs_[static_cast<size_t>(i)]->Reset(NextEpisodeSeed(i), &obs_scratch_), "", i));
     observations->col(i) = obs_scratch_;
   }
   reset_done_ = true;
@@ -55,8 +65,7 @@ absl::Status VecEnv::Step(const Eigen::MatrixXd& actions, VecStepResult* result)
   }
   for (int i = 0; i < num_envs(); ++i) {
     action_scratch_ = actions.col(i);
-    COSAFE_RETURN_IF_ERROR(
-        core::Annotate(ValidateAction(space, action_scratch_), absl::StrCat("env[", i, "]")));
+    COSAFE_RETURN_IF_ERROR(AnnotateEnv(ValidateAction(space, action_scratch_), "", i));
   }
   const int obs_dim = observation_space().dim();
   const auto n = static_cast<size_t>(num_envs());
@@ -69,8 +78,7 @@ absl::Status VecEnv::Step(const Eigen::MatrixXd& actions, VecStepResult* result)
   for (int i = 0; i < num_envs(); ++i) {
     const auto k = static_cast<size_t>(i);
     action_scratch_ = actions.col(i);
-    COSAFE_RETURN_IF_ERROR(core::Annotate(envs_[k]->Step(action_scratch_, &step_scratch_),
-                                          absl::StrCat("env[", i, "]")));
+    COSAFE_RETURN_IF_ERROR(AnnotateEnv(envs_[k]->Step(action_scratch_, &step_scratch_), "", i));
     result->rewards[i] = step_scratch_.reward;
     result->terminated[k] = step_scratch_.terminated ? 1 : 0;
     result->truncated[k] = step_scratch_.truncated ? 1 : 0;
@@ -78,8 +86,8 @@ absl::Status VecEnv::Step(const Eigen::MatrixXd& actions, VecStepResult* result)
     if (step_scratch_.terminated || step_scratch_.truncated) {
       ++episodes_finished_;
       result->final_observations.col(i) = step_scratch_.observation;
-      COSAFE_RETURN_IF_ERROR(core::Annotate(envs_[k]->Reset(NextEpisodeSeed(i), &obs_scratch_),
-                                            absl::StrCat("auto-reset env[", i, "]")));
+      COSAFE_RETURN_IF_ERROR(
+          AnnotateEnv(envs_[k]->Reset(NextEpisodeSeed(i), &obs_scratch_), "auto-reset ", i));
       result->observations.col(i) = obs_scratch_;
     } else {
       result->observations.col(i) = step_scratch_.observation;
