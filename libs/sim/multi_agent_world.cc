@@ -119,6 +119,10 @@ absl::StatusOr<std::unique_ptr<MultiAgentWorld>> MultiAgentWorld::CreateImpl(
   COSAFE_RETURN_IF_ERROR(core::RequireFinite("lambda_progress", o.lambda_progress));
   COSAFE_RETURN_IF_ERROR(core::RequireFinite("co_safe_epsilon", o.co_safe_epsilon));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("slack_weight", o.slack_weight));
+  if (!(o.neighbour_responsibility > 0.0 && o.neighbour_responsibility <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "neighbour_responsibility must be in (0, 1], got ", o.neighbour_responsibility));
+  }
   switch (o.episode_end) {
     case EpisodeEnd::kAllAgentsReached:
     case EpisodeEnd::kEgoReached:
@@ -137,6 +141,7 @@ absl::StatusOr<std::unique_ptr<MultiAgentWorld>> MultiAgentWorld::CreateImpl(
   filter_options.a_box = o.a_max;
   filter_options.slack_weight = o.slack_weight;
   filter_options.max_neighbours = std::max(1, o.num_agents - 1);
+  filter_options.responsibility = o.neighbour_responsibility;
   absl::StatusOr<safety::CbfQpFilter> filter = safety::CbfQpFilter::Create(filter_options);
   if (!filter.ok()) return core::Annotate(filter.status(), "creating the CBF-QP filter");
   return std::unique_ptr<MultiAgentWorld>(
@@ -158,6 +163,9 @@ MultiAgentWorld::MultiAgentWorld(const MultiAgentWorldOptions& options, int num_
   sample_scratch_.agents.resize(un);
   states_.resize(un);
   others_.resize(neighbours);
+  // A neighbour's rows: the ego's first (others_ keeps agent order).
+  shares_.assign(neighbours, options_.neighbour_responsibility);
+  if (!options_.filter_ego && n > 1) shares_[0] = 1.0;
   models_.resize(un);
   applied_.assign(un, Eigen::Vector2d::Zero());
   goal_step_.assign(un, -1);
@@ -393,8 +401,13 @@ absl::Status MultiAgentWorld::Step(const Eigen::VectorXd& action, StepResult* re
     for (size_t j = 0; j < n; ++j) {
       if (j != i) others_[k++] = states_[j];
     }
-    const safety::Qp2Solution solution = filter_.Filter(
-        states_[i], models_[i], scenario_.agents[i].alpha, others_, a_nom);
+    // Agent i >= 1 sees the ego in row 0; without filter_ego that row keeps
+    // share 1 (shares_). The ego (filtered) shares every row.
+    const safety::Qp2Solution solution =
+        i == 0 || options_.filter_ego
+            ? filter_.Filter(states_[i], models_[i], scenario_.agents[i].alpha, others_, a_nom)
+            : filter_.Filter(states_[i], models_[i], scenario_.agents[i].alpha, others_, a_nom,
+                             shares_);
     applied_[i] = solution.a;
     diagnostics_.qp_feasible[i] = solution.feasible ? 1 : 0;
   }

@@ -13,8 +13,10 @@
 // agent starting at rest moves on its straight start->goal segment), then
 // filtered by safety::CbfQpFilter with the agent's own model {D_s_i, a_max}
 // and decay rate alpha_i against every other agent under the constant-velocity
-// assumption (eq. 2.2, built into the constraint). All agents act on the
-// states at step k, then all move simultaneously.
+// assumption (eq. 2.2, built into the constraint), each row with share
+// `neighbour_responsibility` of the condition against another filtered agent
+// (default 1, the thesis; share 1 against an unfiltered ego). All agents act
+// on the states at step k, then all move simultaneously.
 //
 // PD gains. k_p = 1 s^-2, k_d = 2.5 s^-1 (over-damped, zeta = 1.25): with
 // the saturation the dominant axis behaves as a 1-D PD with |a| <= a_max; for
@@ -80,12 +82,26 @@
 // Episode statistics over all pairs: a pair (i, j) collides when
 // ||p_i - p_j|| < max(D_s_i, D_s_j) (the safety distance of either agent is
 // breached); min_margin_both measures against min(D_s_i, D_s_j) instead.
-// With every agent CBF-filtered, two agents keep min(D_s_i, D_s_j) (measured
-// worst +0.002 m over 500 random episodes) but not the larger D_s of a
-// heterogeneous pair (up to -1.5 m): the conservative agent assumes its
-// neighbour moves at constant velocity and cannot out-brake one that keeps
-// approaching; with 4 agents the smaller D_s is breached by up to 0.44 m in
-// rare episodes (tests/libs/sim/multi_agent_world_slow_test.cc).
+// With every agent CBF-filtered (filter_ego, 500 random episodes per row,
+// tests/libs/sim/multi_agent_world_slow_test.cc), worst ||dp|| - min(D_s_i,
+// D_s_j) / worst ||dp|| - max(D_s_i, D_s_j) / episodes below -5 cm:
+//   setting                          responsibility 1     responsibility 0.5
+//   2 agents, random D_s, alpha      +0.002 / -1.47 / 0   +0.002 / -1.44 / 0
+//   4 agents, random D_s, alpha      -0.44 / -1.22 / 2    -0.48 / -1.33 / 4
+//   2 agents, D_s 5, alpha 0.1       -0.147 / = / 51      -0.006 / = / 0
+//   2 agents, D_s 5, alpha [0.1, 1]  -0.061 / = / 2       -0.002 / = / 0
+//   4 agents, D_s 5, alpha [0.1, 1]  -0.097 / = / 3       -0.010 / = / 0
+// The larger D_s of a heterogeneous pair is not kept: the conservative
+// agent assumes its neighbour moves at constant velocity and cannot
+// out-brake one that keeps approaching. With the thesis's filter two
+// mutually filtering agents both spend the same allowance (the constant-
+// velocity drift is counted twice, safety/cbf_qp_filter.h), which breaches
+// even a homogeneous pair's D_s; neighbour_responsibility = 0.5 (each agent
+// enforces half of each pairwise condition) removes that for homogeneous
+// agents. The 4-agent heterogeneous tail stays: in each such episode a
+// larger-D_s agent inside its own D_s cannot recover within the box, its QP
+// is infeasible and the shared slack relaxes all its rows, so it pushes
+// into a third agent.
 //
 // Episode end. Truncated after max_steps = 400 steps. Terminated, by
 // default (`episode_end` = kAllAgentsReached), once every agent has reached
@@ -179,6 +195,13 @@ struct MultiAgentWorldOptions {
   AlphaSource alpha_source = AlphaSource::kKnown;
   // CBF-QP relaxation penalty on the slack, > 0; default 1e6.
   double slack_weight = 1e6;
+  // Share of each pairwise CBF condition a filtered agent enforces against
+  // another filtered agent (safety::CbfQpFilterOptions::responsibility), in
+  // (0, 1]; 1 = the thesis's constant-velocity filter (eq. 2.2), 0.5 =
+  // reciprocal sharing. Applies to the neighbours' filters and, with
+  // filter_ego, the ego's; a neighbour's row against an unfiltered ego keeps
+  // share 1 (the ego does not enforce the rest). Default 1.
+  double neighbour_responsibility = 1.0;
 };
 
 // One agent's episode set-up.
@@ -332,6 +355,7 @@ class MultiAgentWorld final : public Env {
   Scenario sample_scratch_;
   std::vector<safety::AgentState2D> states_;
   std::vector<safety::AgentState2D> others_;  // scratch: all agents but one
+  std::vector<double> shares_;  // per-row responsibility of a neighbour, ego row first
   std::vector<safety::SafetyModel> models_;
   std::vector<Eigen::Vector2d> applied_;
   std::vector<int> goal_step_;

@@ -1,6 +1,8 @@
 #include "libs/safety/cbf_qp_filter.h"
 
 #include <atomic>
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <new>
 #include <vector>
@@ -19,8 +21,12 @@ void* operator new(std::size_t size) {
   if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
   throw std::bad_alloc();
 }
+// GCC pairs the inlined malloc above with these frees and warns; they match.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#pragma GCC diagnostic pop
 
 namespace cosafe::safety {
 namespace {
@@ -54,6 +60,52 @@ TEST(CbfQpFilterTest, OptionsValidationNamesTheField) {
   o.max_neighbours = 61;
   EXPECT_THAT(message(o), HasSubstr("max_neighbours"));
   EXPECT_EQ(CbfQpFilter::Create(o).status().code(), absl::StatusCode::kInvalidArgument);
+  for (double bad : {0.0, -0.5, 1.5, std::nan("")}) {
+    o = {};
+    o.responsibility = bad;
+    EXPECT_THAT(message(o), HasSubstr("responsibility")) << bad;
+    EXPECT_EQ(CbfQpFilter::Create(o).status().code(), absl::StatusCode::kInvalidArgument);
+  }
+  o = {};
+  o.responsibility = 0.5;
+  EXPECT_TRUE(CbfQpFilter::Create(o).ok());
+  o.responsibility = 1.0;
+  EXPECT_TRUE(CbfQpFilter::Create(o).ok());
+}
+
+// The share scales the row's bound b (the required change) and nothing
+// else; the per-row overload with all shares 1 is the default filter.
+TEST(CbfQpFilterTest, ResponsibilityScalesTheRequiredChange) {
+  core::RandomStream rng(11);
+  CbfQpFilterOptions half;
+  half.responsibility = 0.5;
+  auto full_filter = CbfQpFilter::Create({}).value();
+  auto half_filter = CbfQpFilter::Create(half).value();
+  const SafetyModel model{2.5, 2.0};
+  int differ = 0;
+  for (int trial = 0; trial < 500; ++trial) {
+    const AgentState2D self =
+        State(rng.Uniform(0, 10), rng.Uniform(0, 10), rng.Uniform(-2, 2), rng.Uniform(-2, 2));
+    std::vector<AgentState2D> others;
+    for (int k = 0; k < 3; ++k) {
+      others.push_back(State(self.p.x() + rng.Uniform(-5, 5), self.p.y() + rng.Uniform(-5, 5),
+                             rng.Uniform(-2, 2), rng.Uniform(-2, 2)));
+    }
+    const Eigen::Vector2d a_nom(rng.Uniform(-3, 3), rng.Uniform(-3, 3));
+    const double alpha = rng.Uniform(0.1, 1.0);
+    const Qp2Solution s = half_filter.Filter(self, model, alpha, others, a_nom);
+    for (const AgentState2D& other : others) {
+      const HalfPlane row = LinearisedCbfConstraint(self, other, model, alpha, 0.05, a_nom);
+      EXPECT_GE(row.g.dot(s.a) + s.slack, 0.5 * row.b - 1e-8) << trial;
+    }
+    const double ones[] = {1.0, 1.0, 1.0};
+    const double mixed[] = {0.5, 0.5, 0.5};
+    const Qp2Solution f = full_filter.Filter(self, model, alpha, others, a_nom);
+    EXPECT_EQ(full_filter.Filter(self, model, alpha, others, a_nom, ones).a, f.a);
+    EXPECT_EQ(full_filter.Filter(self, model, alpha, others, a_nom, mixed).a, s.a);
+    if ((f.a - s.a).norm() > 1e-6) ++differ;
+  }
+  EXPECT_GT(differ, 20);
 }
 
 TEST(CbfQpFilterTest, FilteredActionSatisfiesLinearisedConstraints) {
@@ -141,6 +193,59 @@ TEST(CbfQpFilterTest, HeadOnMutuallyFilteredStayNearTheSafetyDistance) {
     EXPECT_GT(interventions, 10) << alpha;
     EXPECT_GE(d, 2.0 - 0.06) << alpha;
     EXPECT_LT(d, 3.0) << alpha;
+  }
+}
+
+// Two homogeneous agents head-on (each PD-driven at the other's start),
+// both filtered against each other with decay rates alpha_a, alpha_b and
+// the given responsibility. Returns the minimum distance over 400 steps.
+double MutualHeadOnMinDistance(double d_s, double alpha_a, double alpha_b,
+                               double responsibility, int* interventions) {
+  CbfQpFilterOptions options;
+  options.responsibility = responsibility;
+  auto filter = CbfQpFilter::Create(options).value();
+  const SafetyModel model{d_s, 2.0};
+  const double dt = 0.05;
+  const double span = 2.0 * d_s + 8.0;
+  AgentState2D a = State(0, 0, 0, 0);
+  AgentState2D b = State(span, 0.05, 0, 0);
+  double min_dist = 1e9;
+  *interventions = 0;
+  for (int k = 0; k < 400; ++k) {
+    const Eigen::Vector2d na = Pd(a, Eigen::Vector2d(span, 0));
+    const Eigen::Vector2d nb = Pd(b, Eigen::Vector2d(0, 0));
+    const AgentState2D other_of_a[] = {b};
+    const AgentState2D other_of_b[] = {a};
+    const Qp2Solution sa = filter.Filter(a, model, alpha_a, other_of_a, na);
+    const Qp2Solution sb = filter.Filter(b, model, alpha_b, other_of_b, nb);
+    if ((sa.a - na).norm() > 1e-9) ++*interventions;
+    a = StepDoubleIntegrator(a, sa.a, dt);
+    b = StepDoubleIntegrator(b, sb.a, dt);
+    min_dist = std::min(min_dist, (a.p - b.p).norm());
+  }
+  return min_dist;
+}
+
+// Sharing each condition (responsibility 1/2 each) the two rows add up to
+// the pair's condition at the mean decay rate, so the pair keeps D_s up to
+// the sampling error (about a_max dt^2 = 5 mm), also for alpha_a + alpha_b
+// > 1 where the thesis filter's pair decays at alpha_a + alpha_b.
+TEST(CbfQpFilterTest, HeadOnSharedResponsibilityKeepsTheSafetyDistance) {
+  const double alphas[][2] = {{0.1, 0.1}, {0.3, 0.3}, {0.6, 0.6}, {1.0, 1.0},
+                              {0.2, 0.9}, {0.7, 0.8}, {1.0, 0.3}};
+  for (double d_s : {2.0, 5.0}) {
+    for (const auto& alpha : alphas) {
+      int interventions = 0;
+      const double d = MutualHeadOnMinDistance(d_s, alpha[0], alpha[1], 0.5, &interventions);
+      int thesis_interventions = 0;
+      const double thesis =
+          MutualHeadOnMinDistance(d_s, alpha[0], alpha[1], 1.0, &thesis_interventions);
+      std::printf("D_s %.0f alpha (%.1f, %.1f): min distance - D_s shared %+.5f m, thesis %+.5f m\n",
+                  d_s, alpha[0], alpha[1], d - d_s, thesis - d_s);
+      EXPECT_GT(interventions, 10) << d_s << " " << alpha[0] << " " << alpha[1];
+      EXPECT_GE(d, d_s - 5e-3) << d_s << " " << alpha[0] << " " << alpha[1];
+      EXPECT_LT(d, d_s + 1.0) << d_s << " " << alpha[0] << " " << alpha[1];  // they did interact
+    }
   }
 }
 
