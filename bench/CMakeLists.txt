@@ -6,3 +6,9 @@ target_link_libraries(cosafe-bench PRIVATE cosafe::sim cosafe::safety cosafe::me
 target_compile_definitions(cosafe-bench PRIVATE
   COSAFE_BUILD_FLAGS="$<IF:$<BOOL:${COSAFE_NATIVE}>,-march=native,portable> ${CMAKE_BUILD_TYPE}")
 cosafe_warnings(cosafe-bench)
+if(TARGET cosafe::nn)
+  target_link_libraries(cosafe-bench PRIVATE cosafe::nn)
+endif()
+if(TARGET cosafe::rl)
+  target_link_libraries(cosafe-bench PRIVATE cosafe::rl)
+endif()

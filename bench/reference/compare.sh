@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Runs cosafe-bench and the PyTorch reference side by side (same machine,
+# same run, one thread each) and prints items/s and the C++/torch ratios.
+#
+#   bench/reference/compare.sh [BUILD_DIR] [FILTER]
+#     BUILD_DIR  default build/release (needs bench/cosafe-bench built)
+#     FILTER     regex of benchmark names, default: every case torch_bench.py has
+#
+# Debian's torch runs its GEMMs in the system OpenBLAS (DYNAMIC_ARCH); the
+# kernel it auto-detects is not always the fastest, so torch is run with the
+# auto-detected kernel and with the one the CPU's flags suggest
+# (OPENBLAS_CORETYPE=SkylakeX with AVX-512, else Haswell), and each C++
+# figure is compared with torch's best. Figures are CPU-time items/s
+# (Google Benchmark's default), so a loaded machine penalises both sides alike.
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+build="${1:-$root/build/release}"
+filter="${2:-BM_MlpUpdate/256|BM_PolicyInfer|BM_PpoMinibatchUpdate|BM_SacUpdate|BM_DqnUpdate}"
+bench="$build/bench/cosafe-bench"
+[ -x "$bench" ] || { echo "compare.sh: $bench not built" >&2; exit 1; }
+py=/usr/bin/python3
+"$py" -c 'import torch' 2>/dev/null || { echo "compare.sh: no torch; run: bash tools/setup.sh --bench" >&2; exit 1; }
+
+if grep -m1 '^flags' /proc/cpuinfo | grep -qw avx512f; then native_core=SkylakeX; else native_core=Haswell; fi
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+
+echo "== machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cpus, load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "== cosafe-bench ($bench)"
+"$bench" --benchmark_filter="$filter" --benchmark_repetitions=3 \
+  --benchmark_report_aggregates_only=true --benchmark_out="$tmp/cpp.json" \
+  --benchmark_out_format=json | grep -vE '_(stddev|cv) '
+
+torch_filter="$(echo "$filter" | sed 's#/#\\/#g')"
+for core in auto "$native_core"; do
+  echo "== torch, OPENBLAS_CORETYPE=$core"
+  if [ "$core" = auto ]; then
+    env -u OPENBLAS_CORETYPE "$py" "$here/torch_bench.py" --config --filter "$filter" | tee "$tmp/torch_$core.txt"
+  else
+    OPENBLAS_CORETYPE="$core" "$py" "$here/torch_bench.py" --config --filter "$filter" | tee "$tmp/torch_$core.txt"
+  fi
+done
+
+"$py" - "$tmp" auto "$native_core" <<'PY'
+import json, sys, os
+tmp, cores = sys.argv[1], sys.argv[2:]
+cpp = {}
+for b in json.load(open(os.path.join(tmp, "cpp.json")))["benchmarks"]:
+    if b.get("aggregate_name") == "median":
+        cpp[b["run_name"]] = b["items_per_second"]
+torch = {}
+for core in cores:
+    for line in open(os.path.join(tmp, f"torch_{core}.txt")):
+        parts = line.split()
+        if len(parts) >= 3 and parts[0].startswith("BM_") and parts[2] == "items/s(cpu)":
+            torch.setdefault(parts[0], {})[core] = float(parts[1])
+print("\n== ratios (C++ items/s over torch items/s, CPU time; C++ = median of 3)")
+print(f"{'benchmark':<24}{'C++':>14}" + "".join(f"{'torch ' + c:>18}" for c in cores) + f"{'ratio vs best':>16}")
+for name, rate in cpp.items():
+    t = torch.get(name)
+    if not t:
+        continue
+    best = max(t.values())
+    print(f"{name:<24}{rate:>14.0f}" + "".join(f"{t.get(c, float('nan')):>18.0f}" for c in cores)
+          + f"{rate / best:>15.2f}x")
+PY
