@@ -1,0 +1,196 @@
+#include "libs/rl/dqn.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "libs/core/status.h"
+#include "libs/core/validate.h"
+#include "libs/nn/distributions.h"
+#include "libs/nn/init.h"
+
+namespace cosafe::rl {
+
+absl::Status ValidateDqnOptions(const DqnOptions& o) {
+  COSAFE_RETURN_IF_ERROR(core::RequirePositive("learning_rate", o.learning_rate));
+  COSAFE_RETURN_IF_ERROR(ValidateOffPolicySchedule(
+      {o.buffer_size, o.learning_starts, o.batch_size, o.train_freq, o.gradient_steps,
+       o.normalize_observations, o.seed}));
+  COSAFE_RETURN_IF_ERROR(core::RequireInRange("tau", o.tau, 0.0, 1.0));
+  if (o.tau <= 0.0) return absl::InvalidArgumentError("tau must be in (0, 1], got 0");
+  COSAFE_RETURN_IF_ERROR(core::RequireInRange("gamma", o.gamma, 0.0, 1.0));
+  if (o.target_update_interval < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("target_update_interval must be >= 1, got ",
+                                                   o.target_update_interval));
+  }
+  COSAFE_RETURN_IF_ERROR(
+      core::RequireInRange("exploration_fraction", o.exploration_fraction, 0.0, 1.0));
+  COSAFE_RETURN_IF_ERROR(
+      core::RequireInRange("exploration_initial_eps", o.exploration_initial_eps, 0.0, 1.0));
+  COSAFE_RETURN_IF_ERROR(
+      core::RequireInRange("exploration_final_eps", o.exploration_final_eps, 0.0, 1.0));
+  COSAFE_RETURN_IF_ERROR(core::RequirePositive("max_grad_norm", o.max_grad_norm));
+  COSAFE_RETURN_IF_ERROR(ValidateNetArch("net_arch", o.net_arch));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::unique_ptr<Dqn>> Dqn::Create(const sim::Space& obs_space,
+                                                 const sim::Space& action_space,
+                                                 const DqnOptions& options) {
+  COSAFE_RETURN_IF_ERROR(ValidateDqnOptions(options));
+  if (obs_space.is_discrete() || obs_space.dim() < 1) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "dqn: observation space must be a non-empty box, got ", obs_space.DebugString()));
+  }
+  if (!action_space.is_discrete() || action_space.n < 2 || action_space.n > 65536) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "dqn: action space must be Discrete(n), 2 <= n <= 65536, got ",
+        action_space.DebugString()));
+  }
+  return std::unique_ptr<Dqn>(new Dqn(obs_space, action_space, options));
+}
+
+Dqn::Dqn(const sim::Space& obs_space, const sim::Space& action_space, const DqnOptions& options)
+    : OffPolicyAlgorithm(obs_space, action_space,
+                         {options.buffer_size, options.learning_starts, options.batch_size,
+                          options.train_freq, options.gradient_steps,
+                          options.normalize_observations, options.seed},
+                         /*store_cost=*/false),
+      options_(options),
+      obs_dim_(obs_space.dim()),
+      n_actions_(static_cast<int>(action_space.n)),
+      q_net_(MakeSpec(obs_dim_, options.net_arch, n_actions_, options.activation)),
+      q_target_(q_net_.spec()),
+      opt_(q_net_.num_params(), [&] {
+        nn::AdamOptions a;
+        a.lr = options.learning_rate;
+        return a;
+      }()),
+      epsilon_(options.exploration_initial_eps) {
+  nn::InitMlp(q_net_, nn::MlpInit::TorchDefault(), init_rng_);
+  q_target_ = q_net_;
+}
+
+void Dqn::SyncTarget() {
+  nn::PolyakUpdate<float>(q_net_.params(), q_target_.params(), options_.tau);
+}
+
+absl::Status Dqn::Update(const ReplayBatch& batch) {
+  const Eigen::Index b = batch.obs.cols();
+  if (b < 1 || batch.obs.rows() != obs_dim_ || batch.actions.rows() != 1) {
+    return absl::InvalidArgumentError("dqn: batch shape does not match the network");
+  }
+  const float inv_b = 1.0f / static_cast<float>(b);
+  const float gamma = static_cast<float>(options_.gamma);
+  if (next_arg_.size() != static_cast<size_t>(b)) next_arg_.resize(static_cast<size_t>(b));
+  if (target_.size() != b) target_.resize(b);
+
+  // Target: y = r + gamma (1 - done) Q_targ(s', argmax_a Q(s', a)).
+  const nn::Mlp::Matrix& qt = q_target_.Forward(batch.next_obs, ws_next_target_);
+  if (options_.double_q) {
+    const nn::Mlp::Matrix& qn = q_net_.Forward(batch.next_obs, ws_next_online_);
+    nn::EpsilonGreedy::Argmax<float>(qn, next_arg_);
+  } else {
+    nn::EpsilonGreedy::Argmax<float>(qt, next_arg_);
+  }
+  for (Eigen::Index j = 0; j < b; ++j) {
+    const float next_q = qt(next_arg_[static_cast<size_t>(j)], j);
+    target_(j) = batch.rewards(j) + gamma * (1.0f - batch.terminated(j)) * next_q;
+  }
+
+  // Huber loss on Q(s, a).
+  const nn::Mlp::Matrix& q = q_net_.Forward(batch.obs, ws_q_);
+  if (dq_.rows() != n_actions_ || dq_.cols() != b) dq_.resize(n_actions_, b);
+  dq_.setZero();
+  double loss = 0.0;
+  double q_sum = 0.0;
+  for (Eigen::Index j = 0; j < b; ++j) {
+    const int a = static_cast<int>(batch.actions(0, j));
+    const float diff = q(a, j) - target_(j);
+    const float ad = std::abs(diff);
+    loss += static_cast<double>(ad < 1.0f ? 0.5f * diff * diff : ad - 0.5f);
+    dq_(a, j) = std::clamp(diff, -1.0f, 1.0f) * inv_b;
+    q_sum += static_cast<double>(q(a, j));
+  }
+  last_loss_ = loss / static_cast<double>(b);
+  last_q_mean_ = q_sum / static_cast<double>(b);
+  q_net_.Backward(dq_, ws_q_, nn::ParamGrad::kOverwrite);
+  last_grad_norm_ = nn::ClipGradNorm<float>(q_net_.grads(), options_.max_grad_norm);
+  opt_.Step(q_net_.params(), q_net_.grads());
+  return absl::OkStatus();
+}
+
+absl::Status Dqn::Act(const Eigen::MatrixXd& observations, bool deterministic,
+                      Eigen::MatrixXd* actions) {
+  if (observations.rows() != obs_dim_ || observations.cols() < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("dqn: observations are ", observations.rows(),
+                                                   " x ", observations.cols(), ", want ",
+                                                   obs_dim_, " x B (B >= 1)"));
+  }
+  const Eigen::Index b = observations.cols();
+  PrepareObservations(observations, &act_obs_);
+  const nn::Mlp::Matrix& q = q_net_.Forward(act_obs_, ws_act_);
+  if (act_idx_.size() != static_cast<size_t>(b)) act_idx_.resize(static_cast<size_t>(b));
+  if (deterministic) {
+    nn::EpsilonGreedy::Argmax<float>(q, act_idx_);
+  } else {
+    nn::EpsilonGreedy::Select<float>(q, epsilon_, explore_rng_, act_idx_);
+  }
+  if (actions->rows() != 1 || actions->cols() != b) actions->resize(1, b);
+  for (Eigen::Index j = 0; j < b; ++j) (*actions)(0, j) = act_idx_[static_cast<size_t>(j)];
+  return absl::OkStatus();
+}
+
+absl::Status Dqn::CollectActions(TrainContext& ctx, const Eigen::MatrixXd& obs, bool random,
+                                 Eigen::MatrixXd* env_actions, Eigen::MatrixXd* stored) {
+  (void)ctx;
+  (void)random;
+  COSAFE_RETURN_IF_ERROR(Act(obs, /*deterministic=*/false, env_actions));
+  if (stored->rows() != 1 || stored->cols() != env_actions->cols()) {
+    stored->resize(1, env_actions->cols());
+  }
+  *stored = *env_actions;
+  return absl::OkStatus();
+}
+
+void Dqn::OnVecStep(TrainContext& ctx) {
+  ++vec_steps_;
+  const int64_t every = std::max<int64_t>(options_.target_update_interval / ctx.num_envs(), 1);
+  if (vec_steps_ % every == 0) SyncTarget();
+  epsilon_ = nn::EpsilonGreedy::LinearSchedule(options_.exploration_initial_eps,
+                                               options_.exploration_final_eps,
+                                               options_.exploration_fraction, ctx.steps(),
+                                               ctx.total_steps());
+}
+
+void Dqn::AppendMetrics(std::vector<Metric>* out) const {
+  out->push_back({"loss", last_loss_});
+  out->push_back({"grad_norm", last_grad_norm_});
+  out->push_back({"q_mean", last_q_mean_});
+  out->push_back({"exploration_rate", epsilon_});
+  out->push_back({"n_updates", static_cast<double>(num_updates_)});
+}
+
+absl::Status Dqn::SaveCheckpoint(nn::ckpt_pb::Checkpoint* ckpt) const {
+  nn::AddNetwork("q_net", q_net_, ckpt);
+  nn::AddNetwork("q_target", q_target_, ckpt);
+  SaveNormalizer(ckpt);
+  return absl::OkStatus();
+}
+
+absl::Status Dqn::LoadCheckpoint(const nn::ckpt_pb::Checkpoint& ckpt) {
+  COSAFE_RETURN_IF_ERROR(CheckCheckpointAlgorithm(ckpt, name()));
+  nn::Mlp q = q_net_, t = q_target_;
+  COSAFE_RETURN_IF_ERROR(nn::LoadNetwork(ckpt, "q_net", &q));
+  COSAFE_RETURN_IF_ERROR(nn::LoadNetwork(ckpt, "q_target", &t));
+  if (normalizer_) {
+    nn::RunningMeanStd rms = *normalizer_;
+    COSAFE_RETURN_IF_ERROR(nn::LoadNormalizerInto(ckpt, &rms));
+    *normalizer_ = rms;
+  }
+  q_net_ = std::move(q);
+  q_target_ = std::move(t);
+  return absl::OkStatus();
+}
+
+}  // namespace cosafe::rl
