@@ -2,9 +2,16 @@
 # Runs cosafe-bench and the PyTorch reference side by side (same machine,
 # same run, one thread each) and prints items/s and the C++/torch ratios.
 #
-#   bench/reference/compare.sh [BUILD_DIR] [FILTER]
+#   bench/reference/compare.sh [BUILD_DIR] [FILTER] [MIN_TIME]
 #     BUILD_DIR  default build/release (needs bench/cosafe-bench built)
-#     FILTER     regex of benchmark names, default: every case torch_bench.py has
+#     FILTER     regex of benchmark names, default: the five cases with a
+#                PyTorch reference (BM_MlpUpdate/256, BM_PolicyInfer:
+#                torch_bench.py; BM_PpoMinibatchUpdate: torch_ppo_bench.py;
+#                BM_SacUpdate, BM_DqnUpdate: torch_offpolicy_bench.py)
+#     MIN_TIME   seconds per case on both sides (--benchmark_min_time and
+#                the scripts' --min-time); default: Google Benchmark's 0.5 s
+#                and the scripts' 2 s. A short value (e.g. 0.05) only checks
+#                that everything runs; the figures are then noisy.
 #
 # Debian's torch runs its GEMMs in the system OpenBLAS (DYNAMIC_ARCH); the
 # kernel it auto-detects is not always the fastest, so torch is run with the
@@ -17,6 +24,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
 build="${1:-$root/build/release}"
 filter="${2:-BM_MlpUpdate/256|BM_PolicyInfer|BM_PpoMinibatchUpdate|BM_SacUpdate|BM_DqnUpdate}"
+min_time="${3:-}"
 bench="$build/bench/cosafe-bench"
 [ -x "$bench" ] || { echo "compare.sh: $bench not built" >&2; exit 1; }
 py=/usr/bin/python3
@@ -28,17 +36,33 @@ trap 'rm -rf "$tmp"' EXIT
 
 echo "== machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cpus, load $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "== cosafe-bench ($bench)"
-"$bench" --benchmark_filter="$filter" --benchmark_repetitions=3 \
+cpp_args=()
+torch_args=()
+if [ -n "$min_time" ]; then
+  cpp_args+=(--benchmark_min_time="$min_time")
+  torch_args+=(--min-time "$min_time")
+fi
+"$bench" --benchmark_filter="$filter" --benchmark_repetitions=3 "${cpp_args[@]}" \
   --benchmark_report_aggregates_only=true --benchmark_out="$tmp/cpp.json" \
   --benchmark_out_format=json | grep -vE '_(stddev|cv) '
 
-torch_filter="$(echo "$filter" | sed 's#/#\\/#g')"
+# Every reference script takes --filter, --min-time and --config; the
+# configuration (torch version, threads, OpenBLAS kernel) is printed once per
+# kernel, from the first script.
+scripts=(torch_bench.py torch_ppo_bench.py torch_offpolicy_bench.py)
+run_torch() {  # core
+  local config=(--config)
+  for s in "${scripts[@]}"; do
+    "$py" "$here/$s" "${config[@]}" --filter "$filter" "${torch_args[@]}"
+    config=()
+  done
+}
 for core in auto "$native_core"; do
   echo "== torch, OPENBLAS_CORETYPE=$core"
   if [ "$core" = auto ]; then
-    env -u OPENBLAS_CORETYPE "$py" "$here/torch_bench.py" --config --filter "$filter" | tee "$tmp/torch_$core.txt"
+    (unset OPENBLAS_CORETYPE; run_torch) | tee "$tmp/torch_$core.txt"
   else
-    OPENBLAS_CORETYPE="$core" "$py" "$here/torch_bench.py" --config --filter "$filter" | tee "$tmp/torch_$core.txt"
+    (export OPENBLAS_CORETYPE="$core"; run_torch) | tee "$tmp/torch_$core.txt"
   fi
 done
 
@@ -60,6 +84,7 @@ print(f"{'benchmark':<24}{'C++':>14}" + "".join(f"{'torch ' + c:>18}" for c in c
 for name, rate in cpp.items():
     t = torch.get(name)
     if not t:
+        print(f"{name:<24}{rate:>14.0f}   (no PyTorch reference)")
         continue
     best = max(t.values())
     print(f"{name:<24}{rate:>14.0f}" + "".join(f"{t.get(c, float('nan')):>18.0f}" for c in cores)

@@ -76,6 +76,21 @@ def bm_policy_infer():
     return step, 1
 
 
+def print_config():
+    """Prints the torch version, its thread count and the OpenBLAS kernel."""
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(auto)')}")
+    try:
+        import ctypes
+        lib = ctypes.CDLL("libblas.so.3")
+        lib.openblas_get_config.restype = ctypes.c_char_p
+        lib.openblas_get_corename.restype = ctypes.c_char_p
+        print(f"openblas: {lib.openblas_get_config().decode()} "
+              f"core={lib.openblas_get_corename().decode()}")
+    except (OSError, AttributeError) as e:
+        print(f"openblas: not identified ({e})")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--min-time", type=float, default=2.0)
@@ -83,17 +98,7 @@ def main():
     ap.add_argument("--config", action="store_true", help="print torch/BLAS configuration")
     args = ap.parse_args()
     if args.config:
-        print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
-              f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(auto)')}")
-        try:
-            import ctypes
-            lib = ctypes.CDLL("libblas.so.3")
-            lib.openblas_get_config.restype = ctypes.c_char_p
-            lib.openblas_get_corename.restype = ctypes.c_char_p
-            print(f"openblas: {lib.openblas_get_config().decode()} "
-                  f"core={lib.openblas_get_corename().decode()}")
-        except (OSError, AttributeError) as e:
-            print(f"openblas: not identified ({e})")
+        print_config()
     cases = [("BM_MlpUpdate/256", lambda: bm_mlp_update(256)),
              ("BM_PolicyInfer", bm_policy_infer)]
     for name, make in cases:

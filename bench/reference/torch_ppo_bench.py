@@ -12,17 +12,18 @@
 
 Prints the same line format as bench/reference/torch_bench.py (whose run()
 and --config it reuses). Usage:
-  /usr/bin/python3 bench/reference/torch_ppo_bench.py [--min-time S]
+  /usr/bin/python3 bench/reference/torch_ppo_bench.py [--min-time S] [--filter REGEX] [--config]
 """
 import argparse
 import math
 import os
+import re
 import sys
 
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from torch_bench import mlp, run  # noqa: E402  (sets one thread too)
+from torch_bench import mlp, print_config, run  # noqa: E402  (sets one thread too)
 
 
 def bm_ppo_minibatch_update(batch=64, obs_dim=64, act_dim=2):
@@ -61,7 +62,13 @@ def bm_ppo_minibatch_update(batch=64, obs_dim=64, act_dim=2):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--min-time", type=float, default=2.0)
+    ap.add_argument("--filter", default=".")
+    ap.add_argument("--config", action="store_true", help="print torch/BLAS configuration")
     args = ap.parse_args()
+    if args.config:
+        print_config()
+    if not re.search(args.filter, "BM_PpoMinibatchUpdate"):
+        return
     fn, items = bm_ppo_minibatch_update()
     cpu_rate, wall_rate, sec = run(fn, items, args.min_time)
     print(f"{'BM_PpoMinibatchUpdate':<20} {cpu_rate:>14.1f} items/s(cpu) {wall_rate:>14.1f} "
