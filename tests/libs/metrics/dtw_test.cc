@@ -1,7 +1,6 @@
 #include "libs/metrics/dtw.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <cmath>
@@ -13,19 +12,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/core/random.h"
-
-// Counts heap allocations in this test binary. malloc itself is
-// interposed: Eigen allocates with malloc, and libstdc++'s operator new
-// calls it too.
-namespace {
-std::atomic<int64_t> g_allocations{0};
-}  // namespace
-
-extern "C" void* __libc_malloc(std::size_t size);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::metrics {
 namespace {
@@ -176,19 +163,22 @@ TEST(DtwTest, RejectsEmptyAndNonFinite) {
 }
 
 TEST(DtwTest, WarmScratchAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   core::RandomStream rng(3);
   const Eigen::Matrix2Xd a = RandomTrajectory(rng, 400);
   const Eigen::Matrix2Xd b = RandomTrajectory(rng, 300);
   const Eigen::Matrix2Xd c = RandomTrajectory(rng, 120);
   DtwScratch scratch;
   ASSERT_TRUE(Dtw(a, b, {}, &scratch).ok());  // warm-up at the largest size
-  const int64_t before = g_allocations.load();
+  const cosafe::testing::AllocationScope allocations;
   double sum = 0;
   for (int k = 0; k < 5; ++k) {
     sum += *Dtw(a, b, {}, &scratch);
     sum += *Dtw(c, b, DtwOptions{.window = 200}, &scratch);  // smaller: reuses the memory
   }
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(allocations.count(), 0);
   EXPECT_GT(sum, 0.0);
 }
 

@@ -1,13 +1,9 @@
 // The steady-state update step (forward, backward, loss gradient, grad-norm
 // clip, Adam, Polyak, distributions, normaliser) allocates no heap memory.
 //
-// Every allocation path is counted: global operator new/delete are
-// replaced, and so are malloc/calloc/realloc/posix_memalign/aligned_alloc
-// (Eigen allocates through malloc, not operator new), forwarding to glibc's
-// __libc_* entry points.
-#include <cstddef>
-#include <cstdlib>
-#include <new>
+// Every allocation path is counted (tests/support/alloc_counter.h: global
+// operator new/delete and malloc & co., since Eigen allocates through malloc).
+#include <cstdint>
 #include <vector>
 
 #include "gtest/gtest.h"
@@ -17,95 +13,20 @@
 #include "libs/nn/mlp.h"
 #include "libs/nn/normalizer.h"
 #include "libs/nn/optim.h"
-
-// AddressSanitizer owns malloc and operator new: under it the counters are
-// not installed and the tests skip.
-#if defined(__SANITIZE_ADDRESS__)
-#define COSAFE_COUNT_ALLOCATIONS 0
-#else
-#define COSAFE_COUNT_ALLOCATIONS 1
-#endif
-
-#if COSAFE_COUNT_ALLOCATIONS
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void* __libc_memalign(size_t, size_t);
-void __libc_free(void*);
-}
-
-#endif
-
-namespace {
-thread_local bool g_counting = false;
-thread_local long g_allocations = 0;
-[[maybe_unused]] void Count() {
-  if (g_counting) ++g_allocations;
-}
-}  // namespace
-
-#if COSAFE_COUNT_ALLOCATIONS
-
-extern "C" {
-void* malloc(size_t n) noexcept {
-  Count();
-  return __libc_malloc(n);
-}
-void* calloc(size_t a, size_t b) noexcept {
-  Count();
-  return __libc_calloc(a, b);
-}
-void* realloc(void* p, size_t n) noexcept {
-  Count();
-  return __libc_realloc(p, n);
-}
-void free(void* p) noexcept { __libc_free(p); }
-int posix_memalign(void** out, size_t align, size_t n) noexcept {
-  Count();
-  *out = __libc_memalign(align, n);
-  return *out == nullptr ? 12 /* ENOMEM */ : 0;
-}
-void* aligned_alloc(size_t align, size_t n) noexcept {
-  Count();
-  return __libc_memalign(align, n);
-}
-void* memalign(size_t align, size_t n) noexcept {
-  Count();
-  return __libc_memalign(align, n);
-}
-}
-
-void* operator new(std::size_t n) {
-  Count();
-  void* p = __libc_malloc(n == 0 ? 1 : n);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, std::size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, std::size_t) noexcept { __libc_free(p); }
-#endif
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::nn {
 namespace {
 
-struct Counting {
-  Counting() {
-    g_allocations = 0;
-    g_counting = true;
-  }
-  ~Counting() { g_counting = false; }
-  long count() const { return g_allocations; }
-};
+using cosafe::testing::AllocationCountingAvailable;
+using cosafe::testing::AllocationScope;
+using cosafe::testing::kAllocationCountingUnavailable;
 
 TEST(AllocTest, CounterSeesEigenAndNewAllocations) {
-  if (!COSAFE_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting is off under ASan";
-  long seen = 0;
+  if (!AllocationCountingAvailable()) GTEST_SKIP() << kAllocationCountingUnavailable;
+  int64_t seen = 0;
   {
-    Counting c;
+    const AllocationScope c;
     Eigen::MatrixXf m(100, 100);
     auto* v = new std::vector<int>(10);
     delete v;
@@ -118,7 +39,7 @@ TEST(AllocTest, CounterSeesEigenAndNewAllocations) {
 // One MlpUpdate-style step plus every distribution and normaliser call the
 // RL algorithms make per update.
 TEST(AllocTest, SteadyStateUpdateAllocatesNothing) {
-  if (!COSAFE_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting is off under ASan";
+  if (!AllocationCountingAvailable()) GTEST_SKIP() << kAllocationCountingUnavailable;
   const MlpSpec spec{64, {256, 256, 256}, 2, Activation::kTanh, Activation::kIdentity};
   Mlp net(spec);
   Mlp target(spec);
@@ -169,7 +90,7 @@ TEST(AllocTest, SteadyStateUpdateAllocatesNothing) {
     EpsilonGreedy::Select<float>(out, 0.1, rng, disc);
   };
   step();  // warm-up sizes every buffer
-  Counting c;
+  const AllocationScope c;
   for (int i = 0; i < 5; ++i) step();
   EXPECT_EQ(c.count(), 0);
 }

@@ -1,20 +1,16 @@
-// The steady-state off-policy update steps allocate no heap memory: global
-// operator new / delete are replaced in this binary by counting versions.
-#include <atomic>
-#include <cstdlib>
+// The steady-state off-policy update steps allocate no heap memory: the
+// global allocation functions (operator new / delete and malloc & co.) are
+// replaced in this binary by counting versions (tests/support/alloc_counter.h).
+#include <cstdint>
 #include <memory>
-#include <new>
 
 #include "gtest/gtest.h"
-
-
-#include "tests/libs/rl/off_policy_alloc_counter.h"
-
 #include "libs/rl/ddpg.h"
 #include "libs/rl/dqn.h"
 #include "libs/rl/sac.h"
 #include "libs/rl/sac_lagrangian.h"
 #include "libs/rl/td3.h"
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::rl {
 namespace {
@@ -47,19 +43,25 @@ void Fill(OffPolicyAlgorithm& algo, int obs_dim, int act_dim, bool discrete, boo
 
 int64_t AllocationsOver(OffPolicyAlgorithm& algo, int updates) {
   for (int k = 0; k < 3; ++k) EXPECT_TRUE(algo.TrainOnce().ok());  // sizes the scratch
-  const int64_t before = offp_alloc::Count();
+  const int64_t before = cosafe::testing::AllocationCount();
   for (int k = 0; k < updates; ++k) EXPECT_TRUE(algo.TrainOnce().ok());
-  return offp_alloc::Count() - before;
+  return cosafe::testing::AllocationCount() - before;
 }
 
 TEST(OffPolicyAllocTest, CounterSeesAllocations) {
-  const int64_t before = offp_alloc::Count();
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
+  const int64_t before = cosafe::testing::AllocationCount();
   Eigen::MatrixXf* volatile p = new Eigen::MatrixXf(16, 16);
-  EXPECT_GE(offp_alloc::Count() - before, 2);  // the object and its storage
+  EXPECT_GE(cosafe::testing::AllocationCount() - before, 2);  // the object and its storage
   delete p;
 }
 
 TEST(OffPolicyAllocTest, SacUpdateAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   SacOptions o;  // SB3 defaults: [256, 256], batch 256
   o.buffer_size = 1000;
   auto sac = Sac::Create(Box(8, 10), Box(2, 1), o);
@@ -69,12 +71,15 @@ TEST(OffPolicyAllocTest, SacUpdateAllocatesNothing) {
   // Act with a fixed batch size is allocation-free too.
   Eigen::MatrixXd obs = Eigen::MatrixXd::Zero(8, 4), act;
   ASSERT_TRUE((*sac)->Act(obs, false, &act).ok());
-  const int64_t before = offp_alloc::Count();
+  const int64_t before = cosafe::testing::AllocationCount();
   for (int k = 0; k < 10; ++k) ASSERT_TRUE((*sac)->Act(obs, k % 2 == 0, &act).ok());
-  EXPECT_EQ(offp_alloc::Count() - before, 0);
+  EXPECT_EQ(cosafe::testing::AllocationCount() - before, 0);
 }
 
 TEST(OffPolicyAllocTest, DqnUpdateAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   DqnOptions o;
   o.net_arch = {256, 256};
   o.batch_size = 64;
@@ -86,6 +91,9 @@ TEST(OffPolicyAllocTest, DqnUpdateAllocatesNothing) {
 }
 
 TEST(OffPolicyAllocTest, Td3AndDdpgUpdatesAllocateNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   Td3Options o;
   o.buffer_size = 1000;
   auto td3 = Td3::Create(Box(5, 10), Box(2, 1), o);
@@ -101,6 +109,9 @@ TEST(OffPolicyAllocTest, Td3AndDdpgUpdatesAllocateNothing) {
 }
 
 TEST(OffPolicyAllocTest, SacLagrangianUpdateAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   SacLagrangianOptions o;
   o.sac.buffer_size = 1000;
   o.sac.net_arch = {64, 64};

@@ -4,9 +4,8 @@
 #include "libs/rl/ppo.h"
 
 #include <cmath>
-#include <cstdlib>
+#include <cstdint>
 #include <memory>
-#include <new>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -16,71 +15,15 @@
 #include "libs/rl/algorithm.h"
 #include "libs/sim/double_integrator_1d.h"
 #include "libs/sim/vec_env.h"
-
-// ---- Allocation counting (as tests/libs/nn/alloc_test.cc): operator
-// new/delete and malloc & co. are replaced (Eigen allocates through malloc),
-// forwarding to glibc's __libc_* entry points; counted only while enabled.
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void* __libc_memalign(size_t, size_t);
-void __libc_free(void*);
-}
-
-namespace {
-thread_local bool g_count_allocs = false;
-thread_local long g_allocs = 0;
-void Count() {
-  if (g_count_allocs) ++g_allocs;
-}
-}  // namespace
-
-extern "C" {
-void* malloc(size_t n) noexcept {
-  Count();
-  return __libc_malloc(n);
-}
-void* calloc(size_t a, size_t b) noexcept {
-  Count();
-  return __libc_calloc(a, b);
-}
-void* realloc(void* p, size_t n) noexcept {
-  Count();
-  return __libc_realloc(p, n);
-}
-void free(void* p) noexcept { __libc_free(p); }
-int posix_memalign(void** out, size_t align, size_t n) noexcept {
-  Count();
-  *out = __libc_memalign(align, n);
-  return *out == nullptr ? 12 /* ENOMEM */ : 0;
-}
-void* aligned_alloc(size_t align, size_t n) noexcept {
-  Count();
-  return __libc_memalign(align, n);
-}
-void* memalign(size_t align, size_t n) noexcept {
-  Count();
-  return __libc_memalign(align, n);
-}
-}
-
-void* operator new(std::size_t n) {
-  Count();
-  void* p = __libc_malloc(n == 0 ? 1 : n);
-  if (p == nullptr) throw std::bad_alloc();
-  return p;
-}
-void* operator new[](std::size_t n) { return operator new(n); }
-void operator delete(void* p) noexcept { __libc_free(p); }
-void operator delete[](void* p) noexcept { __libc_free(p); }
-void operator delete(void* p, std::size_t) noexcept { __libc_free(p); }
-void operator delete[](void* p, std::size_t) noexcept { __libc_free(p); }
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::rl {
 namespace {
 
 using ::testing::HasSubstr;
+using cosafe::testing::AllocationCountingAvailable;
+using cosafe::testing::AllocationScope;
+using cosafe::testing::kAllocationCountingUnavailable;
 
 sim::EnvFactory DiFactory() {
   return []() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
@@ -244,6 +187,7 @@ PpoRig MakeRig(const PpoOptions& o, int num_envs, uint64_t env_seed) {
 }
 
 TEST(PpoTest, SteadyStateStepAllocatesNothing) {
+  if (!AllocationCountingAvailable()) GTEST_SKIP() << kAllocationCountingUnavailable;
   PpoOptions o;
   o.n_steps = 150;   // 2 envs: 300 transitions; crosses a truncation (T = 200)
   o.batch_size = 64; // 300 = 4 * 64 + 44: exercises the tail minibatch
@@ -254,14 +198,14 @@ TEST(PpoTest, SteadyStateStepAllocatesNothing) {
   for (int variant = 0; variant < 2; ++variant) {
     PpoRig s = MakeRig(o, 2, 7);
     ASSERT_TRUE(s.ppo->Step(*s.ctx).ok());  // warm-up: sizes everything
-    g_allocs = 0;
-    g_count_allocs = true;
-    const absl::Status st = s.ppo->Step(*s.ctx);
-    const absl::Status st2 = s.ppo->Step(*s.ctx);
-    g_count_allocs = false;
+    absl::Status st, st2;
+    const int64_t allocations = cosafe::testing::CountAllocations([&] {
+      st = s.ppo->Step(*s.ctx);
+      st2 = s.ppo->Step(*s.ctx);
+    });
     ASSERT_TRUE(st.ok()) << st;
     ASSERT_TRUE(st2.ok()) << st2;
-    EXPECT_EQ(g_allocs, 0) << "variant " << variant;
+    EXPECT_EQ(allocations, 0) << "variant " << variant;
     EXPECT_GT(s.ctx->episodes().episodes(), 0);  // truncations happened
     o.normalize_observations = false;
   }
@@ -275,14 +219,18 @@ TEST(PpoTest, ActIsAllocationFreeAndClipsToTheBox) {
   auto ppo = Ppo::Create(obs, act, o).value();
   Eigen::MatrixXd x = Eigen::MatrixXd::Random(3, 8), a;
   ASSERT_TRUE(ppo->Act(x, false, &a).ok());
-  g_allocs = 0;
-  g_count_allocs = true;
-  for (int k = 0; k < 20; ++k) {
-    (void)ppo->Act(x, false, &a);
-    (void)ppo->Act(x, true, &a);
+  int64_t allocations = 0;
+  {
+    const AllocationScope scope;
+    for (int k = 0; k < 20; ++k) {
+      (void)ppo->Act(x, false, &a);
+      (void)ppo->Act(x, true, &a);
+    }
+    allocations = scope.count();
   }
-  g_count_allocs = false;
-  EXPECT_EQ(g_allocs, 0);
+  if (AllocationCountingAvailable()) {
+    EXPECT_EQ(allocations, 0);
+  }
   ASSERT_TRUE(ppo->Act(x, false, &a).ok());
   EXPECT_LE(a.maxCoeff(), 2.0);
   EXPECT_GE(a.minCoeff(), -2.0);

@@ -1,17 +1,13 @@
 #include "libs/rl/replay_buffer.h"
 
-#include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
-#include <new>
 #include <vector>
 
 #include "gtest/gtest.h"
-
 #include "libs/core/random.h"
-
-// Global allocation counter (this test binary only).
-#include "tests/libs/rl/off_policy_alloc_counter.h"
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::rl {
 namespace {
@@ -208,6 +204,9 @@ TEST(ReplayBufferTest, SampleRefusesEmptyAndBadBatch) {
 }
 
 TEST(ReplayBufferTest, SampleAndAddAllocateNothingInSteadyState) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   ReplayBuffer buf = MakeBuffer(1000, /*cost=*/true);
   core::RandomStream rng(5);
   Eigen::MatrixXd obs = Eigen::MatrixXd::Ones(2, 4), act = Eigen::MatrixXd::Ones(1, 4);
@@ -217,12 +216,12 @@ TEST(ReplayBufferTest, SampleAndAddAllocateNothingInSteadyState) {
   ASSERT_TRUE(buf.Add(obs, act, r, obs, term, cost, gate).ok());
   ReplayBatch batch;
   ASSERT_TRUE(buf.Sample(64, rng, &batch).ok());  // sizes the batch
-  const int64_t before = offp_alloc::Count();
+  const int64_t before = cosafe::testing::AllocationCount();
   for (int k = 0; k < 100; ++k) {
     ASSERT_TRUE(buf.Add(obs, act, r, obs, term, cost, gate).ok());
     ASSERT_TRUE(buf.Sample(64, rng, &batch).ok());
   }
-  EXPECT_EQ(offp_alloc::Count() - before, 0);
+  EXPECT_EQ(cosafe::testing::AllocationCount() - before, 0);
   EXPECT_EQ(batch.costs.size(), 64);
 }
 

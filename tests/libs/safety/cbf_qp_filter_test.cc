@@ -1,32 +1,14 @@
 #include "libs/safety/cbf_qp_filter.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <new>
 #include <vector>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/core/random.h"
-
-// Counts every heap allocation of the process (for the steady-state test).
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-// GCC pairs the inlined malloc above with these frees and warns; they match.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-#pragma GCC diagnostic pop
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::safety {
 namespace {
@@ -250,6 +232,9 @@ TEST(CbfQpFilterTest, HeadOnSharedResponsibilityKeepsTheSafetyDistance) {
 }
 
 TEST(CbfQpFilterTest, SteadyStateAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   CbfQpFilterOptions options;
   options.max_neighbours = 8;
   auto filter = CbfQpFilter::Create(options).value();
@@ -258,18 +243,18 @@ TEST(CbfQpFilterTest, SteadyStateAllocatesNothing) {
   const AgentState2D self = State(5, 0, 1, 0.5);
   const SafetyModel model;
   double sink = 0.0;
-  const long before = g_allocations.load();
+  const int64_t before = cosafe::testing::AllocationCount();
   for (int k = 0; k < 1000; ++k) {
     const Qp2Solution s = filter.Filter(self, model, 0.5, std::span(others).first(1 + k % 8),
                                         Eigen::Vector2d(std::sin(k), std::cos(k)));
     sink += s.a.x();
   }
-  const long after = g_allocations.load();
+  const int64_t after = cosafe::testing::AllocationCount();
   EXPECT_EQ(after - before, 0);
   EXPECT_TRUE(std::isfinite(sink));
   // The counter does count (the test can fail).
   auto* probe = new std::vector<int>(3);
-  EXPECT_GT(g_allocations.load(), after);
+  EXPECT_GT(cosafe::testing::AllocationCount(), after);
   delete probe;
 }
 

@@ -1,6 +1,5 @@
 #include "libs/sim/dubins_car.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -10,19 +9,7 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-
-// Counts heap allocations in this test binary. malloc itself is
-// interposed: Eigen allocates with malloc, and libstdc++'s operator new
-// calls it too.
-namespace {
-std::atomic<int64_t> g_allocations{0};
-}  // namespace
-
-extern "C" void* __libc_malloc(std::size_t size);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::sim {
 namespace {
@@ -348,6 +335,9 @@ TEST(DubinsCarTest, SameSeedReproducesBitForBitDifferentSeedsDiffer) {
 }
 
 TEST(DubinsCarTest, SteadyStateStepAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   DubinsCarOptions options;
   options.terminate_on_unsafe = false;
   auto env = Make(options);
@@ -356,13 +346,13 @@ TEST(DubinsCarTest, SteadyStateStepAllocatesNothing) {
   StepResult r;
   Eigen::VectorXd action = Act(0.0);
   ASSERT_TRUE(env->Step(action, &r).ok());  // warm-up sizes the observation
-  const int64_t before = g_allocations.load();
+  const cosafe::testing::AllocationScope allocations;
   bool ok = true;
   for (int t = 1; t < 200; ++t) {
     action[0] = 4.0 * std::sin(0.2 * t);  // partly clipped
     ok = ok && env->Step(action, &r).ok();
   }
-  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_EQ(allocations.count(), 0);
   EXPECT_TRUE(ok);
   EXPECT_TRUE(r.truncated);
 }

@@ -1,6 +1,5 @@
 #include "libs/sim/multi_agent_world.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -10,30 +9,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/safety/pairwise_cbf.h"
-
-// Counts heap allocations (Eigen allocates through malloc, not operator
-// new, so malloc itself is interposed; glibc's __libc_* do the work).
-extern "C" void* __libc_malloc(size_t size);
-extern "C" void* __libc_calloc(size_t n, size_t size);
-extern "C" void* __libc_realloc(void* p, size_t size);
-extern "C" void __libc_free(void* p);
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<int64_t> g_allocations{0};
-}  // namespace
-extern "C" void* malloc(size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_malloc(size);
-}
-extern "C" void* calloc(size_t n, size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_calloc(n, size);
-}
-extern "C" void* realloc(void* p, size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  return __libc_realloc(p, size);
-}
-extern "C" void free(void* p) { __libc_free(p); }
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::sim {
 namespace {
@@ -695,6 +671,9 @@ TEST(MultiAgentWorldTest, SetStateRestartsTheClock) {
 }
 
 TEST(MultiAgentWorldTest, SteadyStateStepAndResetAllocateNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   MultiAgentWorldOptions options;
   options.num_agents = 4;
   options.filter_ego = true;
@@ -706,26 +685,23 @@ TEST(MultiAgentWorldTest, SteadyStateStepAndResetAllocateNothing) {
   ASSERT_TRUE(world->Step(action, &r).ok());  // sizes r.observation
   uint64_t seed = 1;
   int episodes = 0;
-  g_allocations = 0;
-  g_count_allocations = true;
-  for (int t = 0; t < 2000; ++t) {
-    const Eigen::Vector2d pd = world->PdNominal(0);
-    action[0] = pd[0];
-    action[1] = pd[1];
-    if (!world->Step(action, &r).ok()) break;
-    if (r.terminated || r.truncated) {
-      if (!world->Reset(seed++, &r.observation).ok()) break;
-      ++episodes;
+  const int64_t allocations = cosafe::testing::CountAllocations([&] {
+    for (int t = 0; t < 2000; ++t) {
+      const Eigen::Vector2d pd = world->PdNominal(0);
+      action[0] = pd[0];
+      action[1] = pd[1];
+      if (!world->Step(action, &r).ok()) break;
+      if (r.terminated || r.truncated) {
+        if (!world->Reset(seed++, &r.observation).ok()) break;
+        ++episodes;
+      }
     }
-  }
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  });
+  EXPECT_EQ(allocations, 0);
   EXPECT_GT(episodes, 2);
   // The counter works.
-  g_count_allocations = true;
-  Eigen::VectorXd fresh = Eigen::VectorXd::Zero(100);
-  g_count_allocations = false;
-  EXPECT_GT(g_allocations.load(), 0);
+  Eigen::VectorXd fresh;
+  EXPECT_GT(cosafe::testing::CountAllocations([&] { fresh = Eigen::VectorXd::Zero(100); }), 0);
   EXPECT_EQ(fresh.size(), 100);
 }
 

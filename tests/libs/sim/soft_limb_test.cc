@@ -1,6 +1,5 @@
 #include "libs/sim/soft_limb.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <functional>
@@ -11,18 +10,7 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-
-// Counts heap allocations so a test can prove the steady-state Step makes
-// none. Interposing glibc's malloc catches both operator new (which calls
-// malloc) and Eigen's own aligned allocator (which calls malloc directly).
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-extern "C" void* __libc_malloc(std::size_t size);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::sim {
 namespace {
@@ -445,6 +433,9 @@ TEST(SoftLimbTest, SetStateValidatesAndRoundTrips) {
 }
 
 TEST(SoftLimbTest, SteadyStateStepAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   for (bool continuous : {false, true}) {
     SoftLimbOptions o = continuous ? Continuous() : SoftLimbOptions{};
     o.terminate_on_unsafe = false;
@@ -455,11 +446,11 @@ TEST(SoftLimbTest, SteadyStateStepAllocatesNothing) {
     const Eigen::VectorXd action = continuous ? Vec({1.2, 0, 0.3, 1}) : Vec({2});
     StepResult r;
     ASSERT_TRUE(env->Step(action, &r).ok());  // sizes the outputs
-    const long before = g_allocations.load();
+    const cosafe::testing::AllocationScope allocations;
     for (int n = 0; n < 100; ++n) {
       if (!env->Step(action, &r).ok()) break;
     }
-    EXPECT_EQ(g_allocations.load() - before, 0) << continuous;
+    EXPECT_EQ(allocations.count(), 0) << continuous;
     EXPECT_EQ(env->steps(), 101);
   }
 }

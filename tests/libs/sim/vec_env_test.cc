@@ -1,6 +1,5 @@
 #include "libs/sim/vec_env.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -11,19 +10,7 @@
 #include "gtest/gtest.h"
 #include "libs/core/random.h"
 #include "libs/sim/double_integrator_1d.h"
-
-// Counts heap allocations in this test binary (steady-state Step must make
-// none). malloc itself is interposed, because Eigen allocates with malloc
-// rather than operator new (and libstdc++'s operator new calls malloc).
-namespace {
-std::atomic<int64_t> g_allocations{0};
-}  // namespace
-
-extern "C" void* __libc_malloc(std::size_t size);
-extern "C" void* malloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
+#include "tests/support/alloc_counter.h"
 
 namespace cosafe::sim {
 namespace {
@@ -213,6 +200,9 @@ TEST(VecEnvTest, OutputsAreReusedWithoutReallocation) {
 }
 
 TEST(VecEnvTest, SteadyStateStepAllocatesNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
   DoubleIntegrator1DOptions options;
   options.max_steps = 20;  // auto-resets inside the measured window
   auto vec = MakeVec(16, 3, options);
@@ -221,10 +211,10 @@ TEST(VecEnvTest, SteadyStateStepAllocatesNothing) {
   VecStepResult r;
   Eigen::MatrixXd actions = Eigen::MatrixXd::Constant(1, 16, 3.0);  // clipped, some unsafe
   ASSERT_TRUE(vec->Step(actions, &r).ok());  // warm-up sizes the outputs
-  const int64_t before = g_allocations.load();
   bool ok = true;
-  for (int t = 0; t < 500; ++t) ok = ok && vec->Step(actions, &r).ok();
-  const int64_t allocations = g_allocations.load() - before;
+  const int64_t allocations = cosafe::testing::CountAllocations([&] {
+    for (int t = 0; t < 500; ++t) ok = ok && vec->Step(actions, &r).ok();
+  });
   EXPECT_TRUE(ok);
   EXPECT_EQ(allocations, 0);
   EXPECT_GT(vec->episodes_finished(), 16 * 10);
