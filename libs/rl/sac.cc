@@ -47,6 +47,16 @@ absl::Status ValidateSacOptions(const SacOptions& o) {
   COSAFE_RETURN_IF_ERROR(core::RequireFinite("log_std_max", o.log_std_max));
   COSAFE_RETURN_IF_ERROR(core::RequireLess("log_std_min", o.log_std_min, "log_std_max",
                                            o.log_std_max));
+  COSAFE_RETURN_IF_ERROR(core::RequireNonNegative("unsafe_loss_weight", o.unsafe_loss_weight));
+  COSAFE_RETURN_IF_ERROR(core::RequireFinite("unsafe_value", o.unsafe_value));
+  if (o.unsafe_buffer_size < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unsafe_buffer_size must be >= 1, got ", o.unsafe_buffer_size));
+  }
+  if (o.unsafe_batch_size < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unsafe_batch_size must be >= 0, got ", o.unsafe_batch_size));
+  }
   return absl::OkStatus();
 }
 
@@ -93,7 +103,8 @@ Sac::Sac(const sim::Space& obs_space, const sim::Space& action_space, const SacO
       alpha_opt_(1, AdamWithLr(options.learning_rate)),
       lambda_(1),
       lambda_grad_(1),
-      lambda_opt_(1, AdamWithLr(cost.lambda_lr)) {
+      lambda_opt_(1, AdamWithLr(cost.lambda_lr)),
+      unsafe_rng_(core::DeriveSeed(options.seed, 5)) {
   target_entropy_ =
       std::isnan(options.target_entropy) ? -static_cast<double>(act_dim_) : options.target_entropy;
   nn::InitMlp(actor_, nn::MlpInit::TorchDefault(), init_rng_);
@@ -122,6 +133,89 @@ Sac::Sac(const sim::Space& obs_space, const sim::Space& action_space, const SacO
   ws_c_pi_.resize(cost_critics_.size());
   ws_c_targ_.resize(cost_critics_.size());
   qs_.resize(std::max(critics_.size(), cost_critics_.size()));
+  if (options.unsafe_loss_weight > 0.0) {
+    unsafe_states_.resize(obs_dim_, options.unsafe_buffer_size);
+    ws_q_unsafe_.resize(critics_.size());
+  }
+}
+
+absl::Status Sac::AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) {
+  if (!(options_.unsafe_loss_weight > 0.0)) {
+    return absl::FailedPreconditionError(
+        "sac: AddUnsafeStates needs unsafe_loss_weight > 0 (eq. 3.6 loss is off)");
+  }
+  if (states.rows() != obs_dim_) {
+    return absl::InvalidArgumentError(absl::StrCat("sac: unsafe states have ", states.rows(),
+                                                   " rows, want ", obs_dim_));
+  }
+  if (!states.allFinite()) {
+    return absl::InvalidArgumentError("sac: unsafe states must be finite");
+  }
+  const int64_t capacity = unsafe_states_.cols();
+  for (Eigen::Index j = 0; j < states.cols(); ++j) {
+    unsafe_states_.col(unsafe_pos_) = states.col(j).cast<float>();
+    unsafe_pos_ = (unsafe_pos_ + 1) % capacity;
+    unsafe_size_ = std::min(unsafe_size_ + 1, capacity);
+  }
+  return absl::OkStatus();
+}
+
+bool Sac::PrepareUnsafeLoss() {
+  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_size_ == 0) return false;
+  const int bu = options_.unsafe_batch_size > 0 ? options_.unsafe_batch_size : options_.batch_size;
+  if (unsafe_batch_raw_.rows() != obs_dim_ || unsafe_batch_raw_.cols() != bu) {
+    unsafe_batch_raw_.resize(obs_dim_, bu);
+  }
+  for (int j = 0; j < bu; ++j) {
+    const auto k = static_cast<Eigen::Index>(
+        unsafe_rng_.UniformInt(static_cast<uint64_t>(unsafe_size_)));
+    unsafe_batch_raw_.col(j) = unsafe_states_.col(k).cast<double>();
+  }
+  PrepareObservations(unsafe_batch_raw_, &unsafe_batch_obs_);
+  // V(x) = min_i Q_i(x, tanh(mean(x))) with the current parameters.
+  ActorHead(actor_.Forward(unsafe_batch_obs_, ws_actor_unsafe_), &unsafe_mean_, &unsafe_log_std_,
+            &unsafe_mask_);
+  nn::SquashedGaussian::Mode(unsafe_mean_, &unsafe_a_);
+  StackRows(unsafe_batch_obs_, unsafe_a_, &unsafe_sa_);
+  const size_t nq = critics_.size();
+  for (size_t i = 0; i < nq; ++i) critics_[i].Forward(unsafe_sa_, ws_q_unsafe_[i]);
+  if (unsafe_min_q_.rows() != 1 || unsafe_min_q_.cols() != bu) {
+    unsafe_min_q_.resize(1, bu);
+    unsafe_arg_.resize(1, bu);
+    unsafe_dq_.resize(1, bu);
+  }
+  const float target = static_cast<float>(options_.unsafe_value);
+  double abs_sum = 0.0, v_sum = 0.0;
+  for (int j = 0; j < bu; ++j) {
+    float best = ws_q_unsafe_[0].output()(0, j);
+    int arg = 0;
+    for (size_t i = 1; i < nq; ++i) {
+      const float q = ws_q_unsafe_[i].output()(0, j);
+      if (q < best) {
+        best = q;
+        arg = static_cast<int>(i);
+      }
+    }
+    unsafe_min_q_(0, j) = best;
+    unsafe_arg_(0, j) = arg;
+    abs_sum += std::abs(static_cast<double>(best - target));
+    v_sum += static_cast<double>(best);
+  }
+  last_unsafe_loss_ = options_.unsafe_loss_weight * abs_sum / bu;
+  last_unsafe_v_ = v_sum / bu;
+  return true;
+}
+
+void Sac::AccumulateUnsafeGradient(size_t i) {
+  const Eigen::Index bu = unsafe_min_q_.cols();
+  const float scale = static_cast<float>(options_.unsafe_loss_weight / static_cast<double>(bu));
+  const float target = static_cast<float>(options_.unsafe_value);
+  for (Eigen::Index j = 0; j < bu; ++j) {
+    const float diff = unsafe_min_q_(0, j) - target;
+    const float sign = diff > 0.0f ? 1.0f : (diff < 0.0f ? -1.0f : 0.0f);
+    unsafe_dq_(0, j) = unsafe_arg_(0, j) == static_cast<int>(i) ? scale * sign : 0.0f;
+  }
+  critics_[i].Backward(unsafe_dq_, ws_q_unsafe_[i], nn::ParamGrad::kAccumulate);
 }
 
 void Sac::ActorHead(const nn::Mlp::Matrix& out, Eigen::MatrixXf* mean, Eigen::MatrixXf* log_std,
@@ -186,7 +280,10 @@ absl::Status Sac::Update(const ReplayBatch& batch) {
                     gamma * (1.0f - batch.terminated.array()) *
                         (min_q_.array() - alpha * logp_n_.array());
 
-  // 4. Critic regression: 0.5 sum_i mean (Q_i - y)^2.
+  // 4. Critic regression: 0.5 sum_i mean (Q_i - y)^2 [+ eq. 3.6's
+  // w mean |min_i Q_i(x_u, pi(x_u)) - unsafe_value|, every critic evaluated
+  // before any of them steps].
+  const bool unsafe_loss = PrepareUnsafeLoss();
   StackRows(batch.obs, batch.actions, &sa_);
   double critic_loss = 0.0;
   for (size_t i = 0; i < nq; ++i) {
@@ -195,6 +292,7 @@ absl::Status Sac::Update(const ReplayBatch& batch) {
     dq_ = (q - target_) * inv_b;
     critic_loss += 0.5 * static_cast<double>((q - target_).squaredNorm() * inv_b);
     critics_[i].Backward(dq_, ws_q_[i], nn::ParamGrad::kOverwrite);
+    if (unsafe_loss) AccumulateUnsafeGradient(i);
     critic_opts_[i].Step(critics_[i].params(), critics_[i].grads());
   }
   last_critic_loss_ = critic_loss;
@@ -360,6 +458,11 @@ void Sac::AppendMetrics(std::vector<Metric>* out) const {
   out->push_back({"ent_coef", alpha()});
   out->push_back({"ent_coef_loss", last_alpha_loss_});
   out->push_back({"n_updates", static_cast<double>(num_updates_)});
+  if (options_.unsafe_loss_weight > 0.0) {
+    out->push_back({"unsafe_loss", last_unsafe_loss_});
+    out->push_back({"unsafe_v", last_unsafe_v_});
+    out->push_back({"unsafe_states", static_cast<double>(unsafe_size_)});
+  }
   if (cost_.enabled) {
     out->push_back({"lambda", lambda()});
     out->push_back({"cost_q", last_cost_q_});

@@ -26,6 +26,21 @@
 // scratch matrix is sized for batch_size on first use).
 //
 // SacLagrangian (sac_lagrangian.h) reuses this class with a cost critic.
+//
+// Thesis eq. 3.6 (safety agents of ch. 3, off by default): with
+// unsafe_loss_weight w > 0 every critic update also minimises
+//   L_unsafe = w * mean_j |V(x_j) - unsafe_value|,
+//   V(x) = min_i Q_i(x, tanh(mean(x)))   (eq. 3.2 with the actor's mode),
+// over unsafe_batch_size states x_j drawn uniformly (with replacement) from
+// a separate circular buffer of states in X_unsafe that the caller fills
+// with AddUnsafeStates (the early-terminated episodes never show the safety
+// agent those states, §3.5.1). The gradient goes into the critics only
+// (into the critic attaining the minimum, as for the actor loss); the
+// actor's action is held fixed. unsafe_value is eq. 3.6's target
+// -(1 - gamma^(T+1)) / (1 - gamma) (safety::UnsafeValue). The unsafe states
+// are sampled from their own random stream (DeriveSeed(seed, 5)), so the
+// TD batches are the same as without the loss; the loss is skipped while
+// the unsafe buffer is empty.
 #pragma once
 
 #include <cstdint>
@@ -65,6 +80,11 @@ struct SacOptions {
   double log_std_max = 2.0;           // actor log-std clamp, upper; > log_std_min; SB3 2
   bool normalize_observations = false;  // running mean/std on observations; SB3: no (VecNormalize)
   uint64_t seed = 0;                  // seed of every random stream (init, sampling, noise); default 0
+  // --- Eq. 3.6 unsafe-state loss (see the file comment); not in SB3 ---
+  double unsafe_loss_weight = 0.0;    // w; >= 0; 0 (default) = plain SAC
+  double unsafe_value = 0.0;          // target V on X_unsafe (safety::UnsafeValue); finite; default 0
+  int64_t unsafe_buffer_size = 100'000;  // unsafe-state buffer capacity, states; >= 1; default 1e5
+  int unsafe_batch_size = 0;          // unsafe states per update; >= 0; 0 (default) = batch_size
 };
 
 // InvalidArgument naming the field.
@@ -94,6 +114,18 @@ class Sac : public OffPolicyAlgorithm {
   // Q-value min_i Q_i(s, a) for raw observations and env-space actions
   // (tests and diagnostics; allocates).
   Eigen::RowVectorXf QValues(const Eigen::MatrixXd& observations, const Eigen::MatrixXd& actions);
+
+  // Eq. 3.6: stores raw observations (obs_dim x N, one state of X_unsafe per
+  // column) in the unsafe-state buffer (circular, unsafe_buffer_size).
+  // FailedPrecondition when unsafe_loss_weight == 0; InvalidArgument on a
+  // row mismatch or a non-finite value (nothing stored). Allocation-free.
+  absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states);
+  // Unsafe states currently stored (<= unsafe_buffer_size).
+  int64_t unsafe_states_stored() const { return unsafe_size_; }
+  // L_unsafe (with its weight) and mean V over the unsafe batch of the
+  // latest update (0 when the loss did not run).
+  double last_unsafe_loss() const { return last_unsafe_loss_; }
+  double last_unsafe_v() const { return last_unsafe_v_; }
 
  protected:
   // Cost machinery used by SacLagrangian: a cost critic (or twin) and the
@@ -165,6 +197,26 @@ class Sac : public OffPolicyAlgorithm {
   nn::MlpWorkspace ws_act_;
   Eigen::MatrixXf act_obs_, act_mean_, act_log_std_, act_mask_, act_eps_, act_u_, act_a_;
   Eigen::RowVectorXf act_logp_;
+  // --- eq. 3.6 unsafe-state loss ---
+  // Samples an unsafe batch and runs the actor (mode) and every critic on
+  // it with the current parameters; false when the loss is off or the
+  // buffer is empty.
+  bool PrepareUnsafeLoss();
+  // Adds d(w * mean |V(x_u) - unsafe_value|) / d params of critic i to its
+  // grads() (after the TD gradient was written; kAccumulate).
+  void AccumulateUnsafeGradient(size_t i);
+  Eigen::MatrixXf unsafe_states_;  // obs_dim x unsafe_buffer_size (allocated iff w > 0)
+  int64_t unsafe_size_ = 0;
+  int64_t unsafe_pos_ = 0;
+  core::RandomStream unsafe_rng_;
+  Eigen::MatrixXd unsafe_batch_raw_;
+  Eigen::MatrixXf unsafe_batch_obs_, unsafe_mean_, unsafe_log_std_, unsafe_mask_, unsafe_a_,
+      unsafe_sa_, unsafe_min_q_, unsafe_dq_;
+  Eigen::MatrixXi unsafe_arg_;
+  nn::MlpWorkspace ws_actor_unsafe_;
+  std::vector<nn::MlpWorkspace> ws_q_unsafe_;
+  double last_unsafe_loss_ = 0.0;
+  double last_unsafe_v_ = 0.0;
   // --- metrics ---
   double last_actor_loss_ = 0.0;
   double last_critic_loss_ = 0.0;
