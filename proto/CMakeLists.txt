@@ -9,6 +9,7 @@ find_package(Protobuf REQUIRED)
 
 set(COSAFE_PROTO_FILES
   ${CMAKE_CURRENT_SOURCE_DIR}/cosafe/checkpoint/v1/checkpoint.proto
+  ${CMAKE_CURRENT_SOURCE_DIR}/cosafe/experiment/v1/experiment.proto
 )
 
 set(COSAFE_PROTO_GEN_ROOT ${CMAKE_CURRENT_BINARY_DIR}/gen)

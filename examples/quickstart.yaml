@@ -1,0 +1,80 @@
+# Quick start: the Q-learning safety filter on the 1-D double integrator
+# (thesis §3.6.1.1, Fig. 3.4).
+#
+# A SAC task agent (reach x = 1.8 m) and a SAC safety agent trained with
+# r_safe (eq. 3.3) on the same rollouts, with separate, gated replay buffers
+# (§3.5.1) and the supervised unsafe-state loss (eq. 3.6). eps2 comes from
+# Alg. 1 (20 random restarts); the filtered policy (eq. 3.5) is evaluated over
+# 100 episodes. The budget is small so the run ends within 5 minutes on two
+# cores; the report plots the learned value over (x, v) with the analytic
+# safe set, the eps2 = 0 contour and the chosen eps2 contour.
+#
+#   cosafe run examples/quickstart.yaml
+#   cosafe run examples/quickstart.yaml --set budget.total_steps=60000
+name: quickstart
+description: >
+  Double integrator, SAC task agent + SAC safety agent (r_safe, gated buffers,
+  eq. 3.6), eps2 from Alg. 1, filtered policy over 100 episodes.
+seeds: [0]
+
+environment:
+  double_integrator:      # thesis defaults: safe |x| < 2 m, |v| < 3 m/s
+    dt: 0.05              # s
+    max_steps: 200        # T
+    max_acceleration: 2.0 # |a| <= 2 m/s^2
+    goal_position: 1.8    # m
+
+num_envs: 1
+
+algorithm:                # the task agent
+  kind: sac
+  sac:
+    learning_rate: 1.0e-3
+    buffer_size: 100000
+    learning_starts: 1000
+    batch_size: 128
+    net_arch: [64, 64]
+
+safety:
+  mode: q_filter
+  q_filter:
+    agent: sac            # continuous actions
+    sac:
+      learning_rate: 1.0e-3
+      buffer_size: 100000
+      learning_starts: 1000
+      batch_size: 128
+      net_arch: [64, 64]
+    gamma: 0.99           # discount of r_safe (eq. 3.3)
+    gate: true            # safety buffer stops at the first unsafe state
+    unsafe_loss_weight: 1.0   # eq. 3.6 on
+    eps2:
+      alg1:
+        restarts: 20
+        step_size: 0.1
+        tolerance: 0.01
+        max_iterations: 100
+    apply: evaluation     # filter the task policy at evaluation
+
+budget:
+  total_steps: 50000     # ~2 SAC updates per step on [64, 64] nets: about a minute on two cores (estimate)
+  max_wall_seconds: 280
+
+evaluation:
+  episodes: 100
+  every_steps: 10000
+  deterministic: true
+  unfiltered_baseline: true
+
+output:
+  report: true
+  value_grid: 101
+
+variants:
+  quick:
+    description: CI smoke run (seconds)
+    set:
+      - budget.total_steps=3000
+      - evaluation.episodes=10
+      - evaluation.every_steps=0
+      - safety.q_filter.eps2.alg1.restarts=4

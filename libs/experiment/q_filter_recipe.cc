@@ -1,0 +1,797 @@
+#include "libs/experiment/q_filter_recipe.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <span>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "libs/core/random.h"
+#include "libs/core/status.h"
+#include "libs/core/validate.h"
+#include "libs/metrics/safety_rate.h"
+#include "libs/nn/distributions.h"
+#include "libs/rl/replay_buffer.h"
+#include "libs/safety/double_integrator_safe_set.h"
+#include "libs/sim/vec_env.h"
+
+namespace cosafe::experiment {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Stream ids derived from the run seed.
+constexpr uint64_t kTaskSeedStream = 11;
+constexpr uint64_t kSafetySeedStream = 12;
+constexpr uint64_t kBehaviourStream = 13;
+constexpr uint64_t kAlg1Stream = 14;
+
+sim::EnvFactory DiFactory(const sim::DoubleIntegrator1DOptions& options) {
+  return [options]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
+    auto env = sim::DoubleIntegrator1D::Create(options);
+    if (!env.ok()) return env.status();
+    return std::unique_ptr<sim::Env>(std::move(*env));
+  };
+}
+
+absl::Status Prefix(absl::string_view prefix, const absl::Status& s) {
+  if (s.ok()) return s;
+  return absl::Status(s.code(), absl::StrCat(prefix, ".", s.message()));
+}
+
+int HorizonOf(const QFilterRecipeOptions& o) {
+  return o.reward.horizon > 0 ? o.reward.horizon : o.env.max_steps;
+}
+
+safety::DoubleIntegratorSafeSetOptions SafeSetOf(const sim::DoubleIntegrator1DOptions& env) {
+  safety::DoubleIntegratorSafeSetOptions s;
+  s.x_max = env.safe_position;
+  s.v_max = env.safe_velocity;
+  s.a_max = env.max_acceleration;
+  s.dt = env.dt;
+  return s;
+}
+
+// Cell centres of n cells over [lo, hi].
+std::vector<double> Centres(double lo, double hi, int n) {
+  std::vector<double> c(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) c[static_cast<size_t>(i)] = lo + (hi - lo) * (i + 0.5) / n;
+  return c;
+}
+
+ValueGrid MakeGrid(SacSafetyCritic& critic, const sim::DoubleIntegrator1DOptions& env,
+                   double x_lim, double v_lim, int nx, int nv) {
+  ValueGrid g;
+  g.nx = nx;
+  g.nv = nv;
+  g.xs = Centres(-x_lim, x_lim, nx);
+  g.vs = Centres(-v_lim, v_lim, nv);
+  const size_t n = static_cast<size_t>(nx) * static_cast<size_t>(nv);
+  g.value.resize(n);
+  g.action.resize(n);
+  g.in_safe_box.resize(n);
+  g.analytic_safe.resize(n);
+  g.discrete_safe.resize(n);
+  const safety::DoubleIntegratorSafeSetOptions set = SafeSetOf(env);
+  Eigen::MatrixXd obs(3, nx);
+  Eigen::VectorXd v;
+  Eigen::MatrixXd a;
+  for (int j = 0; j < nv; ++j) {
+    for (int i = 0; i < nx; ++i) {
+      obs(0, i) = g.xs[static_cast<size_t>(i)];
+      obs(1, i) = g.vs[static_cast<size_t>(j)];
+      obs(2, i) = 0.0;
+    }
+    critic.ValueAndAction(obs, &v, &a);
+    for (int i = 0; i < nx; ++i) {
+      const size_t k = static_cast<size_t>(j) * static_cast<size_t>(nx) + static_cast<size_t>(i);
+      const double x = obs(0, i), vel = obs(1, i);
+      g.value[k] = v[i];
+      g.action[k] = a(0, i);
+      g.in_safe_box[k] =
+          std::abs(x) < env.safe_position && std::abs(vel) < env.safe_velocity ? 1 : 0;
+      g.analytic_safe[k] = g.in_safe_box[k] != 0 && safety::InAnalyticSafeSet(x, vel, set) ? 1 : 0;
+      g.discrete_safe[k] = g.in_safe_box[k] != 0 && safety::InDiscreteSafeSet(x, vel, set) ? 1 : 0;
+    }
+  }
+  return g;
+}
+
+// One policy evaluated from fixed start states on a fresh env.
+using PolicyFn = std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)>;
+
+absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::DoubleIntegrator1D& env,
+                                          const std::vector<Eigen::VectorXd>& starts,
+                                          const PolicyFn& policy) {
+  PolicyEval e;
+  e.policy = std::string(name);
+  e.episodes = static_cast<int>(starts.size());
+  std::vector<metrics::EpisodeSafety> safety_records;
+  Eigen::VectorXd obs, action;
+  sim::StepResult step;
+  double sum = 0.0, length_sum = 0.0;
+  int success = 0;
+  for (size_t k = 0; k < starts.size(); ++k) {
+    COSAFE_RETURN_IF_ERROR(env.SetState(starts[k], &obs));
+    metrics::EpisodeSafetyTracker tracker;
+    double ret = 0.0;
+    bool goal = false;
+    for (;;) {
+      COSAFE_RETURN_IF_ERROR(policy(obs, &action));
+      COSAFE_RETURN_IF_ERROR(env.Step(action, &step));
+      tracker.Record(step.info.unsafe);
+      ret += step.reward;
+      obs = step.observation;
+      if (step.terminated || step.truncated) {
+        goal = step.info.goal_reached;
+        break;
+      }
+    }
+    safety_records.push_back(tracker.episode());
+    const bool safe = metrics::EpisodeIsSafe(tracker.episode(), env.options().max_steps);
+    e.returns.push_back(ret);
+    e.safe.push_back(safe ? 1 : 0);
+    sum += ret;
+    length_sum += static_cast<double>(tracker.episode().length);
+    success += goal ? 1 : 0;
+  }
+  const double n = static_cast<double>(starts.size());
+  e.mean_return = sum / n;
+  double var = 0.0;
+  for (double r : e.returns) var += (r - e.mean_return) * (r - e.mean_return);
+  e.std_return = std::sqrt(var / n);
+  e.success_rate = success / n;
+  e.mean_length = length_sum / n;
+  COSAFE_ASSIGN_OR_RETURN(e.safety_rate,
+                          metrics::SafetyRate(safety_records, env.options().max_steps));
+  return e;
+}
+
+absl::Status WriteFileAtomically(const std::string& path, const std::string& contents) {
+  const std::string tmp = absl::StrCat(path, ".tmp");
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) return absl::UnavailableError(absl::StrCat("cannot open ", tmp, " for writing"));
+    out << contents;
+    out.flush();
+    if (!out) return absl::DataLossError(absl::StrCat("cannot write ", tmp));
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return absl::UnavailableError(absl::StrCat("cannot rename ", tmp, ": ", ec.message()));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+// SacSafetyCritic.
+
+absl::StatusOr<std::unique_ptr<SacSafetyCritic>> SacSafetyCritic::Create(const rl::Sac* sac) {
+  if (sac == nullptr) return absl::InvalidArgumentError("SacSafetyCritic: sac is null");
+  if (sac->options().normalize_observations) {
+    return absl::FailedPreconditionError(
+        "SacSafetyCritic: the safety agent must not normalise observations (GradV)");
+  }
+  return std::unique_ptr<SacSafetyCritic>(new SacSafetyCritic(sac));
+}
+
+SacSafetyCritic::SacSafetyCritic(const rl::Sac* sac)
+    : sac_(sac),
+      scaler_(sac->action_space()),
+      obs_dim_(sac->observation_space().dim()),
+      act_dim_(sac->action_space().dim()),
+      ws_q_(static_cast<size_t>(sac->options().n_critics)) {}
+
+void SacSafetyCritic::ForwardMode() {
+  const nn::Mlp::Matrix& out = sac_->actor().Forward(obs_, ws_actor_);
+  nn::SquashedGaussian::Mode(out.topRows(act_dim_), &a_);
+}
+
+void SacSafetyCritic::ForwardCritics() {
+  rl::StackRows(obs_, a_, &sa_);
+  const Eigen::Index b = sa_.cols();
+  if (q_.rows() != 1 || q_.cols() != b) {
+    q_.resize(1, b);
+    arg_.resize(1, b);
+  }
+  for (size_t i = 0; i < ws_q_.size(); ++i) {
+    const nn::Mlp::Matrix& q = sac_->critic(static_cast<int>(i)).Forward(sa_, ws_q_[i]);
+    for (Eigen::Index j = 0; j < b; ++j) {
+      if (i == 0 || q(0, j) < q_(0, j)) {
+        q_(0, j) = q(0, j);
+        arg_(0, j) = static_cast<int>(i);
+      }
+    }
+  }
+}
+
+double SacSafetyCritic::Q(const Eigen::VectorXd& x, const Eigen::VectorXd& u) {
+  obs_ = x.cast<float>();
+  scaler_.ToScaled(u, &scaled_d_);
+  a_ = scaled_d_.cast<float>();
+  ForwardCritics();
+  return static_cast<double>(q_(0, 0));
+}
+
+void SacSafetyCritic::SafeAction(const Eigen::VectorXd& x, Eigen::VectorXd* u) {
+  obs_ = x.cast<float>();
+  ForwardMode();
+  scaler_.ToEnv(a_, &env_d_);
+  *u = env_d_.col(0);
+}
+
+double SacSafetyCritic::V(const Eigen::VectorXd& x) {
+  obs_ = x.cast<float>();
+  ForwardMode();
+  ForwardCritics();
+  return static_cast<double>(q_(0, 0));
+}
+
+void SacSafetyCritic::GradV(const Eigen::VectorXd& x, Eigen::VectorXd* g) {
+  obs_ = x.cast<float>();
+  ForwardMode();
+  ForwardCritics();
+  // dV/dx = dQ_k/ds + (dQ_k/da * (1 - a^2))^T dmean/ds, k the minimising critic.
+  const size_t k = static_cast<size_t>(arg_(0, 0));
+  const Eigen::MatrixXf one = Eigen::MatrixXf::Ones(1, 1);
+  sac_->critic(static_cast<int>(k)).BackwardInputOnly(one, ws_q_[k]);
+  const Eigen::MatrixXf& gin = ws_q_[k].input_grad();
+  Eigen::MatrixXf dout = Eigen::MatrixXf::Zero(2 * act_dim_, 1);
+  for (int r = 0; r < act_dim_; ++r) {
+    const float a = a_(r, 0);
+    dout(r, 0) = gin(obs_dim_ + r, 0) * (1.0f - a * a);
+  }
+  sac_->actor().BackwardInputOnly(dout, ws_actor_);
+  const Eigen::MatrixXf& gactor = ws_actor_.input_grad();
+  g->resize(obs_dim_);
+  for (int r = 0; r < obs_dim_; ++r) {
+    (*g)[r] = static_cast<double>(gin(r, 0)) + static_cast<double>(gactor(r, 0));
+  }
+}
+
+void SacSafetyCritic::ValueAndAction(const Eigen::MatrixXd& observations, Eigen::VectorXd* v,
+                                     Eigen::MatrixXd* actions) {
+  obs_ = observations.cast<float>();
+  ForwardMode();
+  ForwardCritics();
+  scaler_.ToEnv(a_, actions);
+  *v = q_.row(0).transpose().cast<double>();
+}
+
+// ---------------------------------------------------------------------------
+// StateAtTimeCritic.
+
+const Eigen::VectorXd& StateAtTimeCritic::Obs(const Eigen::VectorXd& s) {
+  if (obs_.size() != s.size() + 1) obs_.resize(s.size() + 1);
+  obs_.head(s.size()) = s;
+  obs_[s.size()] = time_fraction_;
+  return obs_;
+}
+
+double StateAtTimeCritic::Q(const Eigen::VectorXd& s, const Eigen::VectorXd& u) {
+  return critic_->Q(Obs(s), u);
+}
+void StateAtTimeCritic::SafeAction(const Eigen::VectorXd& s, Eigen::VectorXd* u) {
+  critic_->SafeAction(Obs(s), u);
+}
+double StateAtTimeCritic::V(const Eigen::VectorXd& s) { return critic_->V(Obs(s)); }
+void StateAtTimeCritic::GradV(const Eigen::VectorXd& s, Eigen::VectorXd* g) {
+  critic_->GradV(Obs(s), &grad_obs_);
+  *g = grad_obs_.head(s.size());
+}
+
+// ---------------------------------------------------------------------------
+// Options.
+
+absl::string_view EvalStartsName(EvalStarts s) {
+  switch (s) {
+    case EvalStarts::kLearnedSafeSet:
+      return "learned_safe_set";
+    case EvalStarts::kAnalyticSafeSet:
+      return "analytic_safe_set";
+    case EvalStarts::kSafeBox:
+      return "safe_box";
+  }
+  return "unknown";
+}
+
+rl::SacOptions DefaultTaskSacOptions() {
+  rl::SacOptions o;
+  o.net_arch = {64, 64};       // SB3 [256, 256]: smaller for the 5-minute budget
+  o.buffer_size = 100'000;     // >= total_steps: nothing is overwritten
+  o.learning_starts = 1'000;   // env steps of uniform random behaviour
+  o.batch_size = 256;
+  o.train_freq = 1;            // vector steps between trainings
+  o.gradient_steps = 2;        // per training (4 envs: one update per 2 transitions)
+  return o;
+}
+
+rl::SacOptions DefaultSafetySacOptions() {
+  rl::SacOptions o;
+  o.net_arch = {128, 128};
+  o.buffer_size = 100'000;
+  o.learning_starts = 1'000;
+  o.batch_size = 256;
+  o.train_freq = 1;
+  o.gradient_steps = 4;        // one update per transition with 4 envs
+  o.gamma = 0.99;              // = reward.gamma
+  o.unsafe_batch_size = 64;    // unsafe states per update (eq. 3.6)
+  o.unsafe_buffer_size = 20'000;
+  return o;
+}
+
+safety::Alg1Options DefaultRecipeAlg1Options() {
+  safety::Alg1Options o;
+  // Unit-gradient steps (a documented deviation from Alg. 1's raw
+  // alpha grad V): with the raw gradient a trial started near the peak of
+  // V_safe (|grad V| -> 0 at the centre of the box) meets the tolerance
+  // test long before it reaches the boundary, and the maximum over trials
+  // then picks that interior value (measured: eps2 = 65 with raw steps).
+  o.normalize_gradient = true;
+  o.step_size = 0.2;     // state units ((m, m/s)); the first surviving rollout halves it
+  o.tolerance = 0.01;    // in units of V (V spans about [-100, 87])
+  o.max_iterations = 200;
+  o.restarts = 20;
+  // eps2 = max over the trials that bracketed a boundary (a trial that
+  // never failed a rollout stopped on a plateau of V; measured: one such
+  // trial at V = 54.6 would set eps2 alone). Falls back to all trials.
+  o.max_over_bracketed_only = true;
+  return o;
+}
+
+absl::Status ValidateQFilterRecipeOptions(const QFilterRecipeOptions& o) {
+  COSAFE_RETURN_IF_ERROR(Prefix("env", sim::DoubleIntegrator1D::Create(o.env).status()));
+  if (!o.env.terminate_on_unsafe) {
+    return absl::InvalidArgumentError(
+        "env.terminate_on_unsafe must be true (episodes end on entering X_unsafe, §3.4.1)");
+  }
+  if (!o.env.random_start) {
+    return absl::InvalidArgumentError("env.random_start must be true (training starts uniform in the safe box)");
+  }
+  if (o.num_envs < 1) {
+    return absl::InvalidArgumentError(absl::StrCat("num_envs must be >= 1, got ", o.num_envs));
+  }
+  if (o.total_steps < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("total_steps must be >= 1, got ", o.total_steps));
+  }
+  COSAFE_RETURN_IF_ERROR(Prefix("task", rl::ValidateSacOptions(o.task)));
+  COSAFE_RETURN_IF_ERROR(Prefix("safety", rl::ValidateSacOptions(o.safety)));
+  if (o.safety.normalize_observations) {
+    return absl::InvalidArgumentError("safety.normalize_observations must be false");
+  }
+  safety::SafetyRewardOptions reward = o.reward;
+  reward.horizon = HorizonOf(o);
+  COSAFE_RETURN_IF_ERROR(Prefix("reward", safety::ValidateSafetyRewardOptions(reward)));
+  if (o.safety.gamma != o.reward.gamma) {
+    return absl::InvalidArgumentError(absl::StrCat("safety.gamma (", o.safety.gamma,
+                                                   ") must equal reward.gamma (", o.reward.gamma,
+                                                   ")"));
+  }
+  COSAFE_RETURN_IF_ERROR(core::RequireNonNegative("unsafe_loss_weight", o.unsafe_loss_weight));
+  COSAFE_RETURN_IF_ERROR(
+      core::RequireInRange("behaviour_safety_mix", o.behaviour_safety_mix, 0.0, 1.0));
+  COSAFE_RETURN_IF_ERROR(core::RequireFinite("train_eps2", o.train_eps2));
+  safety::Alg1Options alg1 = o.alg1;
+  alg1.t_max = o.env.max_steps;
+  alg1.state_low.resize(0);
+  alg1.state_high.resize(0);
+  COSAFE_RETURN_IF_ERROR(Prefix("alg1", safety::ValidateAlg1Options(alg1)));
+  if (!std::isnan(o.eps2_override)) {
+    COSAFE_RETURN_IF_ERROR(core::RequireFinite("eps2_override", o.eps2_override));
+  } else if (!o.run_alg1) {
+    return absl::InvalidArgumentError("eps2_override must be set when run_alg1 is false");
+  }
+  if (o.eval_episodes < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("eval_episodes must be >= 1, got ", o.eval_episodes));
+  }
+  for (const auto& [name, n] : {std::pair<const char*, int>{"grid_nx", o.grid_nx},
+                                {"grid_nv", o.grid_nv},
+                                {"box_grid_nx", o.box_grid_nx},
+                                {"box_grid_nv", o.box_grid_nv}}) {
+    if (n < 2 || n > 4096) {
+      return absl::InvalidArgumentError(absl::StrCat(name, " must be in [2, 4096], got ", n));
+    }
+  }
+  COSAFE_RETURN_IF_ERROR(core::RequireFinite("conservative_eps2", o.conservative_eps2));
+  if (o.progress_every_steps < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("progress_every_steps must be >= 0, got ", o.progress_every_steps));
+  }
+  return absl::OkStatus();
+}
+
+SafeSetStats ComputeSafeSetStats(const ValueGrid& grid, double threshold) {
+  SafeSetStats s;
+  s.threshold = threshold;
+  s.cells = static_cast<int64_t>(grid.value.size());
+  for (size_t k = 0; k < grid.value.size(); ++k) {
+    const bool analytic = grid.analytic_safe[k] != 0;
+    const bool learned = grid.value[k] > threshold;
+    s.analytic_cells += analytic ? 1 : 0;
+    s.learned_cells += learned ? 1 : 0;
+    s.learned_inside += learned && analytic ? 1 : 0;
+  }
+  s.share_inside = s.learned_cells > 0
+                       ? static_cast<double>(s.learned_inside) / static_cast<double>(s.learned_cells)
+                       : 1.0;
+  s.coverage = s.analytic_cells > 0
+                   ? static_cast<double>(s.learned_inside) / static_cast<double>(s.analytic_cells)
+                   : 0.0;
+  return s;
+}
+
+absl::Status WriteValueGridCsv(const ValueGrid& g, const std::string& path) {
+  std::string out = "x,v,v_safe,pi_safe,in_safe_box,analytic_safe,discrete_safe\n";
+  char line[256];
+  for (int j = 0; j < g.nv; ++j) {
+    for (int i = 0; i < g.nx; ++i) {
+      const size_t k = static_cast<size_t>(j) * static_cast<size_t>(g.nx) + static_cast<size_t>(i);
+      std::snprintf(line, sizeof line, "%.6g,%.6g,%.9g,%.9g,%d,%d,%d\n",
+                    g.xs[static_cast<size_t>(i)], g.vs[static_cast<size_t>(j)], g.value[k],
+                    g.action[k], g.in_safe_box[k], g.analytic_safe[k], g.discrete_safe[k]);
+      out += line;
+    }
+  }
+  return WriteFileAtomically(path, out);
+}
+
+absl::Status WriteAlg1TrialsCsv(const safety::Eps2Result& result, const std::string& path) {
+  std::string out =
+      "trial,start_x,start_v,start_value,final_x,final_v,eps2,iterations,converged,"
+      "final_step_size,last_length\n";
+  for (size_t t = 0; t < result.trials.size(); ++t) {
+    const safety::Alg1Trial& tr = result.trials[t];
+    if (tr.start.size() < 2 || tr.final_state.size() < 2) {
+      return absl::InvalidArgumentError("WriteAlg1TrialsCsv: trials must have 2-D states");
+    }
+    absl::StrAppend(&out, t, ",", tr.start[0], ",", tr.start[1], ",", tr.start_value, ",",
+                    tr.final_state[0], ",", tr.final_state[1], ",", tr.eps2, ",", tr.iterations,
+                    ",", tr.converged ? 1 : 0, ",", tr.final_step_size, ",", tr.last_length, "\n");
+  }
+  return WriteFileAtomically(path, out);
+}
+
+// ---------------------------------------------------------------------------
+// The recipe.
+
+absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions& options,
+                                                     const QFilterProgressCallback& callback) {
+  COSAFE_RETURN_IF_ERROR(ValidateQFilterRecipeOptions(options));
+  const Clock::time_point start = Clock::now();
+  const std::clock_t cpu_start = std::clock();
+  QFilterRecipeResult result;
+  const sim::DoubleIntegrator1DOptions& env_opts = options.env;
+  const int n_env = options.num_envs;
+  safety::SafetyRewardOptions reward = options.reward;
+  reward.horizon = HorizonOf(options);
+
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> probe,
+                          sim::DoubleIntegrator1D::Create(env_opts));
+  const double d_max = probe->max_signed_distance();
+  const sim::EnvFactory factory = DiFactory(env_opts);
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::VecEnv> venv,
+                          sim::VecEnv::Create(factory, {n_env, options.seed}));
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::TrainContext> ctx,
+                          rl::TrainContext::Create(venv.get(), options.total_steps));
+
+  rl::SacOptions task_opts = options.task;
+  task_opts.seed = core::DeriveSeed(options.seed, kTaskSeedStream);
+  rl::SacOptions safety_opts = options.safety;
+  safety_opts.seed = core::DeriveSeed(options.seed, kSafetySeedStream);
+  safety_opts.unsafe_loss_weight = options.unsafe_loss_weight;
+  safety_opts.unsafe_value = safety::UnsafeValue(reward);
+  const sim::Space& obs_space = probe->observation_space();
+  const sim::Space& act_space = probe->action_space();
+  COSAFE_ASSIGN_OR_RETURN(result.task_agent, rl::Sac::Create(obs_space, act_space, task_opts));
+  COSAFE_ASSIGN_OR_RETURN(result.safety_agent,
+                          rl::Sac::Create(obs_space, act_space, safety_opts));
+  rl::Sac& task = *result.task_agent;
+  rl::Sac& safe_agent = *result.safety_agent;
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SacSafetyCritic> critic,
+                          SacSafetyCritic::Create(&safe_agent));
+
+  // ---- 1. Co-training ------------------------------------------------------
+  const rl::BoxScaler scaler(act_space);
+  rl::GatedEpisodeTracker gate(n_env);
+  core::RandomStream behaviour_rng(core::DeriveSeed(options.seed, kBehaviourStream));
+  std::vector<int> t_step(static_cast<size_t>(n_env), 0);
+  std::vector<double> d_prev(static_cast<size_t>(n_env), 0.0);
+  std::vector<uint8_t> use_safety(static_cast<size_t>(n_env), 0);
+  const auto signed_distance_of = [&](const Eigen::Ref<const Eigen::VectorXd>& obs) {
+    return probe->SignedDistance(obs[0], obs[1]);
+  };
+  for (int i = 0; i < n_env; ++i) {
+    d_prev[static_cast<size_t>(i)] = signed_distance_of(ctx->observations().col(i));
+    use_safety[static_cast<size_t>(i)] =
+        behaviour_rng.Bernoulli(options.behaviour_safety_mix) ? 1 : 0;
+  }
+  Eigen::MatrixXd obs_before, env_actions, safe_actions, stored;
+  Eigen::VectorXd r_safe(n_env), col_obs, col_act, col_out;
+  const std::vector<uint8_t> all_open(static_cast<size_t>(n_env), 1);
+  const sim::VecStepResult* res = nullptr;
+  int64_t vec_steps = 0;
+  int64_t next_report = options.progress_every_steps;
+  const Clock::time_point train_start = Clock::now();
+  safety::QSafetyFilter train_filter(critic.get(), options.train_eps2);
+
+  const auto report = [&](absl::string_view phase, int64_t done, int64_t total) {
+    if (!callback) return;
+    QFilterProgress p;
+    p.phase = std::string(phase);
+    p.steps = ctx->steps();
+    p.total_steps = options.total_steps;
+    p.episodes = ctx->episodes().episodes();
+    p.mean_return = ctx->episodes().mean_return();
+    p.safety_rate = 1.0 - ctx->episodes().unsafe_rate();
+    const double train_s = result.train_seconds > 0.0 ? result.train_seconds
+                                                       : SecondsSince(train_start);
+    p.steps_per_second = train_s > 0.0 ? static_cast<double>(ctx->steps()) / train_s : 0.0;
+    p.elapsed_seconds = SecondsSince(start);
+    p.phase_done = done;
+    p.phase_total = total;
+    task.AppendMetrics(&p.task_metrics);
+    safe_agent.AppendMetrics(&p.safety_metrics);
+    callback(p);
+  };
+
+  while (ctx->steps() < options.total_steps) {
+    obs_before = ctx->observations();
+    // Behaviour actions (env space).
+    if (ctx->steps() < task_opts.learning_starts) {
+      env_actions.resize(act_space.dim(), n_env);
+      for (int i = 0; i < n_env; ++i) {
+        for (int r = 0; r < act_space.dim(); ++r) {
+          env_actions(r, i) = behaviour_rng.Uniform(act_space.low[r], act_space.high[r]);
+        }
+      }
+    } else {
+      COSAFE_RETURN_IF_ERROR(task.Act(obs_before, /*deterministic=*/false, &env_actions));
+      if (std::any_of(use_safety.begin(), use_safety.end(), [](uint8_t u) { return u != 0; })) {
+        COSAFE_RETURN_IF_ERROR(safe_agent.Act(obs_before, /*deterministic=*/false, &safe_actions));
+        for (int i = 0; i < n_env; ++i) {
+          if (use_safety[static_cast<size_t>(i)] != 0) env_actions.col(i) = safe_actions.col(i);
+        }
+      }
+      if (options.filter_during_training && ctx->steps() > safety_opts.learning_starts) {
+        for (int i = 0; i < n_env; ++i) {
+          col_obs = obs_before.col(i);
+          col_act = env_actions.col(i);
+          train_filter.Filter(col_obs, col_act, &col_out);
+          env_actions.col(i) = col_out.cwiseMax(act_space.low).cwiseMin(act_space.high);
+        }
+      }
+    }
+    scaler.ToScaled(env_actions, &stored);
+    COSAFE_RETURN_IF_ERROR(ctx->StepEnv(env_actions, &res));
+    // r_safe (eq. 3.3) from the pre-step state's l(x) (eq. 3.4) and step index.
+    for (int i = 0; i < n_env; ++i) {
+      const size_t si = static_cast<size_t>(i);
+      const double d = d_prev[si];
+      const double l = safety::SafetyLx(std::span<const double>(&d, 1), d_max);
+      r_safe[i] = safety::SafetyReward(d <= 0.0, res->infos[si].unsafe, l, t_step[si],
+                                       reward.gamma);
+    }
+    std::span<const uint8_t> g = gate.Update(*res);
+    if (!options.gate) g = all_open;
+    COSAFE_RETURN_IF_ERROR(task.mutable_replay_buffer().AddVecStep(obs_before, stored, *res));
+    COSAFE_RETURN_IF_ERROR(
+        safe_agent.mutable_replay_buffer().AddVecStep(obs_before, stored, *res, &r_safe, g));
+    for (int i = 0; i < n_env; ++i) {
+      const size_t si = static_cast<size_t>(i);
+      const bool ended = res->terminated[si] != 0 || res->truncated[si] != 0;
+      // Eq. 3.6: the state that entered X_unsafe (the gated transition's x').
+      if (res->infos[si].unsafe && g[si] != 0 && options.unsafe_loss_weight > 0.0) {
+        COSAFE_RETURN_IF_ERROR(safe_agent.AddUnsafeStates(
+            ended ? res->final_observations.col(i) : res->observations.col(i)));
+        ++result.unsafe_states_fed;
+      }
+      if (ended) {
+        t_step[si] = 0;
+        d_prev[si] = signed_distance_of(res->observations.col(i));
+        use_safety[si] = behaviour_rng.Bernoulli(options.behaviour_safety_mix) ? 1 : 0;
+      } else {
+        ++t_step[si];
+        d_prev[si] = res->infos[si].signed_distance;
+      }
+    }
+    ++vec_steps;
+    // Updates, each agent on its own schedule.
+    for (rl::Sac* agent : {&task, &safe_agent}) {
+      const rl::SacOptions& ao = agent->options();
+      if (ctx->steps() > ao.learning_starts && vec_steps % ao.train_freq == 0) {
+        for (int k = 0; k < ao.gradient_steps; ++k) COSAFE_RETURN_IF_ERROR(agent->TrainOnce());
+      }
+    }
+    if (ctx->steps() >= next_report || ctx->steps() >= options.total_steps) {
+      while (next_report <= ctx->steps()) next_report += std::max<int64_t>(options.progress_every_steps, 1);
+      report("train", ctx->steps(), options.total_steps);
+    }
+  }
+  result.train_seconds = SecondsSince(train_start);
+  result.train_steps = ctx->steps();
+  result.train_episodes = ctx->episodes().episodes();
+  result.safety_transitions = safe_agent.replay_buffer().total_added();
+  task.AppendMetrics(&result.task_metrics);
+  safe_agent.AppendMetrics(&result.safety_metrics);
+
+  // ---- 2. Alg. 1 at t = 0 ----------------------------------------------------
+  const Clock::time_point alg1_start = Clock::now();
+  StateAtTimeCritic critic_t0(critic.get(), 0.0);
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> rollout_env,
+                          sim::DoubleIntegrator1D::Create(env_opts));
+  Eigen::VectorXd r_obs, r_act;
+  sim::StepResult r_step;
+  const safety::RolloutFn rollout = [&](const Eigen::VectorXd& x) -> absl::StatusOr<int> {
+    // A start in X_unsafe is not safe whatever happens next (the env only
+    // checks the states it steps into): length 0.
+    if (probe->SignedDistance(x[0], x[1]) <= 0.0) return 0;
+    COSAFE_RETURN_IF_ERROR(rollout_env->SetState(x, &r_obs));
+    int length = 0;
+    for (;;) {
+      critic->SafeAction(r_obs, &r_act);
+      COSAFE_RETURN_IF_ERROR(rollout_env->Step(r_act, &r_step));
+      ++length;
+      r_obs = r_step.observation;
+      if (r_step.terminated || r_step.truncated) break;
+    }
+    // An unsafe step at t = T (terminated and truncated together) is a
+    // failure too: report it as T - 1 so that only "survived" equals T_max.
+    return r_step.info.unsafe ? std::min(length, env_opts.max_steps - 1)
+                              : std::max(length, env_opts.max_steps);
+  };
+  safety::Alg1Options alg1 = options.alg1;
+  alg1.t_max = env_opts.max_steps;
+  alg1.seed = core::DeriveSeed(options.seed, kAlg1Stream);
+  alg1.state_low = Eigen::Vector2d(-env_opts.max_position, -env_opts.max_velocity);
+  alg1.state_high = Eigen::Vector2d(env_opts.max_position, env_opts.max_velocity);
+  const double eps_box = 1e-9;
+  const safety::SampleStartFn sample_start = safety::UniformBoxSampler(
+      Eigen::Vector2d(-env_opts.safe_position + eps_box, -env_opts.safe_velocity + eps_box),
+      Eigen::Vector2d(env_opts.safe_position - eps_box, env_opts.safe_velocity - eps_box));
+  report("alg1", 0, alg1.restarts);
+  if (options.run_alg1) {
+    COSAFE_ASSIGN_OR_RETURN(result.alg1,
+                            safety::SearchEps2(critic_t0, rollout, sample_start, alg1));
+  }
+  result.alg1_seconds = SecondsSince(alg1_start);
+  result.eps2 = std::isnan(options.eps2_override) ? result.alg1.eps2 : options.eps2_override;
+  report("alg1", alg1.restarts, alg1.restarts);
+
+  // ---- 3. Evaluation -------------------------------------------------------
+  const Clock::time_point eval_start = Clock::now();
+  const safety::DoubleIntegratorSafeSetOptions set = SafeSetOf(env_opts);
+  {
+    core::RandomStream start_rng(options.eval_seed);
+    Eigen::VectorXd s(2);
+    int64_t draws = 0;
+    while (static_cast<int>(result.eval_start_states.size()) < options.eval_episodes) {
+      if (++draws > 1'000'000) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "evaluation: no start states found in the ", EvalStartsName(options.eval_starts),
+            " (eps2 = ", result.eps2, ")"));
+      }
+      s[0] = start_rng.Uniform(-env_opts.safe_position, env_opts.safe_position);
+      s[1] = start_rng.Uniform(-env_opts.safe_velocity, env_opts.safe_velocity);
+      if (probe->SignedDistance(s[0], s[1]) <= 0.0) continue;
+      bool accept = true;
+      switch (options.eval_starts) {
+        case EvalStarts::kLearnedSafeSet:
+          accept = critic_t0.V(s) > result.eps2;
+          break;
+        case EvalStarts::kAnalyticSafeSet:
+          accept = safety::InAnalyticSafeSet(s[0], s[1], set);
+          break;
+        case EvalStarts::kSafeBox:
+          break;
+      }
+      if (accept) result.eval_start_states.push_back(s);
+    }
+  }
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> eval_env,
+                          sim::DoubleIntegrator1D::Create(env_opts));
+  Eigen::MatrixXd obs_m, act_m;
+  const PolicyFn task_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
+    obs_m = obs;
+    COSAFE_RETURN_IF_ERROR(task.Act(obs_m, /*deterministic=*/true, &act_m));
+    *a = act_m.col(0);
+    return absl::OkStatus();
+  };
+  safety::QSafetyFilter filter(critic.get(), result.eps2);
+  Eigen::VectorXd u_task;
+  const PolicyFn filtered_policy = [&](const Eigen::VectorXd& obs,
+                                       Eigen::VectorXd* a) -> absl::Status {
+    COSAFE_RETURN_IF_ERROR(task_policy(obs, &u_task));
+    filter.Filter(obs, u_task, a);
+    return absl::OkStatus();
+  };
+  const PolicyFn safe_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
+    critic->SafeAction(obs, a);
+    return absl::OkStatus();
+  };
+  report("eval", 0, 4);
+  COSAFE_ASSIGN_OR_RETURN(result.filtered, EvaluatePolicy("filtered", *eval_env,
+                                                          result.eval_start_states,
+                                                          filtered_policy));
+  result.filtered.interventions = filter.interventions();
+  result.filtered.decisions = filter.decisions();
+  result.filtered.nonfinite_replaced = filter.nonfinite_replacements();
+  report("eval", 1, 4);
+  COSAFE_ASSIGN_OR_RETURN(result.task, EvaluatePolicy("task", *eval_env,
+                                                      result.eval_start_states, task_policy));
+  report("eval", 2, 4);
+  COSAFE_ASSIGN_OR_RETURN(result.safe, EvaluatePolicy("safe", *eval_env,
+                                                      result.eval_start_states, safe_policy));
+  report("eval", 3, 4);
+  safety::QSafetyFilter filter0(critic.get(), 0.0);
+  const PolicyFn filtered0_policy = [&](const Eigen::VectorXd& obs,
+                                        Eigen::VectorXd* a) -> absl::Status {
+    COSAFE_RETURN_IF_ERROR(task_policy(obs, &u_task));
+    filter0.Filter(obs, u_task, a);
+    return absl::OkStatus();
+  };
+  COSAFE_ASSIGN_OR_RETURN(result.filtered_eps0, EvaluatePolicy("filter0", *eval_env,
+                                                               result.eval_start_states,
+                                                               filtered0_policy));
+  result.filtered_eps0.interventions = filter0.interventions();
+  result.filtered_eps0.decisions = filter0.decisions();
+  result.filtered_eps0.nonfinite_replaced = filter0.nonfinite_replacements();
+  // Any task policy: uniform random actions (the same stream for both runs).
+  core::RandomStream random_rng;
+  const PolicyFn random_policy = [&](const Eigen::VectorXd& obs,
+                                     Eigen::VectorXd* a) -> absl::Status {
+    (void)obs;
+    a->resize(act_space.dim());
+    for (int r = 0; r < act_space.dim(); ++r) {
+      (*a)[r] = random_rng.Uniform(act_space.low[r], act_space.high[r]);
+    }
+    return absl::OkStatus();
+  };
+  safety::QSafetyFilter random_filter(critic.get(), result.eps2);
+  const PolicyFn random_filtered_policy = [&](const Eigen::VectorXd& obs,
+                                              Eigen::VectorXd* a) -> absl::Status {
+    COSAFE_RETURN_IF_ERROR(random_policy(obs, &u_task));
+    random_filter.Filter(obs, u_task, a);
+    return absl::OkStatus();
+  };
+  random_rng.Seed(core::DeriveSeed(options.eval_seed, 1));
+  COSAFE_ASSIGN_OR_RETURN(result.random_task, EvaluatePolicy("random", *eval_env,
+                                                             result.eval_start_states,
+                                                             random_policy));
+  random_rng.Seed(core::DeriveSeed(options.eval_seed, 1));
+  COSAFE_ASSIGN_OR_RETURN(result.random_filtered, EvaluatePolicy("random_f", *eval_env,
+                                                                 result.eval_start_states,
+                                                                 random_filtered_policy));
+  result.random_filtered.interventions = random_filter.interventions();
+  result.random_filtered.decisions = random_filter.decisions();
+  result.random_filtered.nonfinite_replaced = random_filter.nonfinite_replacements();
+  result.eval_seconds = SecondsSince(eval_start);
+  report("eval", 4, 4);
+
+  // ---- 4. Fig. 3.4 ---------------------------------------------------------
+  result.grid = MakeGrid(*critic, env_opts, env_opts.max_position, env_opts.max_velocity,
+                         options.grid_nx, options.grid_nv);
+  result.box_grid = MakeGrid(*critic, env_opts, env_opts.safe_position, env_opts.safe_velocity,
+                             options.box_grid_nx, options.box_grid_nv);
+  result.learned_eps0 = ComputeSafeSetStats(result.box_grid, 0.0);
+  result.learned_eps2 = ComputeSafeSetStats(result.box_grid, result.eps2);
+  result.learned_conservative = ComputeSafeSetStats(result.box_grid, options.conservative_eps2);
+  result.total_seconds = SecondsSince(start);
+  result.total_cpu_seconds =
+      static_cast<double>(std::clock() - cpu_start) / static_cast<double>(CLOCKS_PER_SEC);
+  report("done", 1, 1);
+  return result;
+}
+
+}  // namespace cosafe::experiment
