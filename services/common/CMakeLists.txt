@@ -22,3 +22,12 @@ if(TARGET cosafe::experiment)
     SOURCES spec_flags.cc
     DEPS cosafe::service_common cosafe::experiment cosafe::sim cosafe::core)
 endif()
+
+# cosafe::service_grpc: gRPC server/client plumbing and the binaries' --listen
+# host mode (grpc_server.h).
+if(TARGET cosafe::grpc_proto)
+  cosafe_library(service_grpc
+    SOURCES grpc_server.cc
+    DEPS cosafe::service_common gRPC::grpc++ gRPC::grpc++_reflection absl::status absl::statusor
+         absl::strings)
+endif()

@@ -15,6 +15,7 @@
 #include <utility>
 
 #include "libs/core/logging.h"
+#include "libs/core/status.h"
 
 namespace cosafe::services {
 namespace {
@@ -37,36 +38,73 @@ void AddCommonFlags(CLI::App* app, CommonFlags* flags) {
   app->add_option("--domain", flags->domain, "DDS domain id (inproc: domain of the process)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  app->add_option("--run-id", flags->run_id, "the run this service serves")->required();
+  auto* run_id = app->add_option("--run-id", flags->run_id,
+                                 "the run this service serves (one-run mode)");
+  auto* listen = app->add_option("--listen", flags->listen,
+                                 "host mode: serve the gRPC control plane on HOST:PORT (e.g. "
+                                 "127.0.0.1:50061); runs are configured remotely");
+  run_id->excludes(listen);
   app->add_option("--log-level", flags->log_level,
                   "trace, debug, info, warn, error, critical or off")
       ->capture_default_str();
 }
 
-int RunServiceMain(absl::string_view binary, const CommonFlags& flags,
-                   const ServiceBuilder& build) {
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGINT);
-  sigaddset(&signals, SIGTERM);
-  if (pthread_sigmask(SIG_BLOCK, &signals, nullptr) != 0) {
-    return Fail(binary, absl::InternalError("pthread_sigmask failed"));
+absl::StatusOr<std::unique_ptr<transport::Bus>> PrepareServiceProcess(absl::string_view binary,
+                                                                     const CommonFlags& flags,
+                                                                     sigset_t* signals) {
+  sigemptyset(signals);
+  sigaddset(signals, SIGINT);
+  sigaddset(signals, SIGTERM);
+  if (pthread_sigmask(SIG_BLOCK, signals, nullptr) != 0) {
+    return absl::InternalError("pthread_sigmask failed");
   }
-  if (absl::Status s = core::SetLogLevel(flags.log_level); !s.ok()) return Fail(binary, s);
-  if (flags.run_id.empty()) return Fail(binary, absl::InvalidArgumentError("--run-id is empty"));
-
+  COSAFE_RETURN_IF_ERROR(core::SetLogLevel(flags.log_level));
 #if defined(COSAFE_HAVE_FASTDDS)
-  if (absl::Status s = transport::RegisterFastDdsBackend(); !s.ok()) return Fail(binary, s);
+  COSAFE_RETURN_IF_ERROR(transport::RegisterFastDdsBackend());
 #endif
 #if defined(COSAFE_HAVE_CYCLONEDDS)
-  if (absl::Status s = transport::RegisterCycloneDdsBackend(); !s.ok()) return Fail(binary, s);
+  COSAFE_RETURN_IF_ERROR(transport::RegisterCycloneDdsBackend());
 #endif
   transport::BusOptions bus_options;
   bus_options.profile_path = flags.dds_profile;
   bus_options.domain_id = flags.domain;
   bus_options.participant_name = std::string(binary);
+  return transport::CreateBus(flags.transport, bus_options);
+}
+
+absl::Status WaitForStop(absl::string_view binary, const sigset_t& signals,
+                         const std::function<std::optional<absl::Status>()>& finished) {
+  const timespec poll{0, 200'000'000};
+  for (;;) {
+    const int sig = sigtimedwait(&signals, nullptr, &poll);
+    if (sig == SIGINT || sig == SIGTERM) {
+      std::printf("%.*s: signal %d, stopping\n", static_cast<int>(binary.size()), binary.data(),
+                  sig);
+      std::fflush(stdout);
+      return absl::OkStatus();
+    }
+    if (sig < 0 && errno != EAGAIN && errno != EINTR) {
+      return absl::InternalError("sigtimedwait failed");
+    }
+    if (finished) {
+      if (std::optional<absl::Status> done = finished(); done.has_value()) {
+        std::printf("%.*s: finished: %s\n", static_cast<int>(binary.size()), binary.data(),
+                    done->ToString().c_str());
+        std::fflush(stdout);
+        return *std::move(done);
+      }
+    }
+  }
+}
+
+int RunServiceMain(absl::string_view binary, const CommonFlags& flags,
+                   const ServiceBuilder& build) {
+  if (flags.run_id.empty()) {
+    return Fail(binary, absl::InvalidArgumentError("--run-id is required (or --listen HOST:PORT)"));
+  }
+  sigset_t signals;
   absl::StatusOr<std::unique_ptr<transport::Bus>> bus =
-      transport::CreateBus(flags.transport, bus_options);
+      PrepareServiceProcess(binary, flags, &signals);
   if (!bus.ok()) return Fail(binary, bus.status());
 
   absl::StatusOr<ServiceLaunch> launch = build(bus->get());
@@ -83,29 +121,7 @@ int RunServiceMain(absl::string_view binary, const CommonFlags& flags,
               binary.data());
   std::fflush(stdout);
 
-  absl::Status result = absl::OkStatus();
-  const timespec poll{0, 200'000'000};
-  for (;;) {
-    const int sig = sigtimedwait(&signals, nullptr, &poll);
-    if (sig == SIGINT || sig == SIGTERM) {
-      std::printf("%.*s: signal %d, stopping\n", static_cast<int>(binary.size()), binary.data(),
-                  sig);
-      break;
-    }
-    if (sig < 0 && errno != EAGAIN && errno != EINTR) {
-      result = absl::InternalError("sigtimedwait failed");
-      break;
-    }
-    if (launch->finished) {
-      if (std::optional<absl::Status> done = launch->finished(); done.has_value()) {
-        result = *std::move(done);
-        std::printf("%.*s: finished: %s\n", static_cast<int>(binary.size()), binary.data(),
-                    result.ToString().c_str());
-        break;
-      }
-    }
-  }
-  std::fflush(stdout);
+  const absl::Status result = WaitForStop(binary, signals, launch->finished);
   launch->service->Stop();
   (*bus)->Stop();
   launch->service.reset();

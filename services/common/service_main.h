@@ -17,6 +17,8 @@
 // reports that it finished on its own, the service is stopped, then the bus.
 #pragma once
 
+#include <signal.h>
+
 #include <functional>
 #include <memory>
 #include <optional>
@@ -36,11 +38,13 @@ struct CommonFlags {
   std::string transport = "inproc";  // --transport: inproc, fastdds or cyclonedds; default inproc
   std::string dds_profile;           // --dds-profile: DDS profile file; "" = the built-in loopback-only one
   int domain = 0;                    // --domain: DDS domain / inproc domain id, >= 0; default 0
-  std::string run_id;                // --run-id: the run the service serves (required)
+  std::string run_id;                // --run-id: the run the service serves (required without --listen)
+  std::string listen;                // --listen HOST:PORT: host mode (gRPC control plane, runs configured remotely); "" = one run
   std::string log_level = "info";    // --log-level: trace..off; default info
 };
 
-// Adds --transport, --domain, --run-id (required) and --log-level to `app`.
+// Adds --transport, --dds-profile, --domain, --run-id, --listen and
+// --log-level to `app` (--run-id and --listen exclude each other).
 void AddCommonFlags(CLI::App* app, CommonFlags* flags);
 
 // What a binary's builder hands back.
@@ -52,6 +56,20 @@ struct ServiceLaunch {
   std::function<std::optional<absl::Status>()> finished;
 };
 using ServiceBuilder = std::function<absl::StatusOr<ServiceLaunch>(transport::Bus* bus)>;
+
+// Blocks SIGINT/SIGTERM, applies the log level, registers the DDS backends
+// that were built and creates the bus (transport::CreateBus with
+// flags.domain and `binary` as participant name). `signals` receives the
+// blocked set.
+absl::StatusOr<std::unique_ptr<transport::Bus>> PrepareServiceProcess(absl::string_view binary,
+                                                                     const CommonFlags& flags,
+                                                                     sigset_t* signals);
+
+// Waits on `signals` (blocked) until SIGINT/SIGTERM, or until `finished`
+// (optional, polled about every 200 ms) returns a value, which is returned;
+// OK after a signal.
+absl::Status WaitForStop(absl::string_view binary, const sigset_t& signals,
+                         const std::function<std::optional<absl::Status>()>& finished);
 
 // Blocks SIGINT/SIGTERM, applies the log level, creates the bus
 // (transport::CreateBus with flags.domain and `binary` as participant name),
