@@ -51,7 +51,9 @@ absl::Status FromGrpcStatus(const grpc::Status& status, absl::string_view what);
 // call has one: a service that is down answers UNAVAILABLE, never hangs).
 std::unique_ptr<grpc::ClientContext> ContextWithDeadline(int64_t deadline_ms);
 
-// An insecure channel to `address` with the services' message limits.
+// An insecure channel to `address` with the services' message limits, no
+// HTTP proxy, and reconnection attempts at most 1 s apart (a restarted
+// service is found again quickly).
 std::shared_ptr<grpc::Channel> MakeServiceChannel(const std::string& address);
 
 // What a service binary hosts in --listen mode: the gRPC server and the

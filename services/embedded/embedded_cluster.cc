@@ -148,6 +148,7 @@ absl::Status EmbeddedCluster::StartEnvSim(const EnvSimRunConfig& config) {
                             experiment::ToQFilterRecipeOptions(config.spec, config.seed));
     o.num_envs = recipe.num_envs;
   }
+  if (config.num_envs > 0) o.num_envs = config.num_envs;
   o.seed = config.seed;
   o.max_transitions = config.max_transitions;
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<EnvSimService> service,

@@ -39,6 +39,7 @@ struct EnvSimRunConfig {
   uint32_t env_id = 0;
   ::cosafe::experiment::v1::ExperimentSpec spec;  // environment and num_envs
   uint64_t seed = 0;                              // VecEnv seed
+  int num_envs = 0;                               // instances of this env-sim; 0 = the spec's num_envs
   int64_t max_transitions = 0;                    // env transitions to run, >= 1
 };
 
@@ -66,6 +67,10 @@ class ClusterControl {
   // Stops and removes every service of the run (idempotent).
   virtual void StopRun(const std::string& run_id) = 0;
   virtual RunServiceStats Stats(const std::string& run_id) = 0;
+  // Env-sim processes a run's environment is split over (>= 1): the
+  // learner starts env_id 0..count-1, each with its share of the instances,
+  // and joins their transitions (transition_joiner.h).
+  virtual int EnvSimCount() const { return 1; }
 };
 
 }  // namespace cosafe::services

@@ -19,6 +19,7 @@
 #include "libs/nn/checkpoint.h"
 #include "libs/sim/vec_env.h"
 #include "services/common/policy_loader.h"
+#include "services/learner/transition_joiner.h"
 
 namespace cosafe::services {
 namespace {
@@ -169,6 +170,46 @@ class TransitionFeed {
   std::vector<uint8_t> unsafe_;
   std::vector<store::EpisodeRecord> finished_;
 };
+
+constexpr uint64_t kEnvShardSeedStream = 31;
+
+// Starts the run's env-sims (ClusterControl::EnvSimCount of them, env_id
+// 0..k-1) with `num_envs` instances split over them; returns the joiner of
+// their transitions. Shard 0 keeps the run's VecEnv seed; shard k > 0 uses
+// DeriveSeed(seed, 31 + k). Each shard's budget is the vector steps the run
+// needs times its instances.
+absl::StatusOr<TransitionJoiner> StartEnvSims(ClusterControl* cluster, const EnvSimRunConfig& base,
+                                              int num_envs) {
+  COSAFE_ASSIGN_OR_RETURN(const std::vector<int> shards,
+                          SplitEnvs(num_envs, cluster->EnvSimCount()));
+  const int64_t vector_steps = (base.max_transitions + num_envs - 1) / num_envs;
+  for (size_t k = 0; k < shards.size(); ++k) {
+    EnvSimRunConfig env = base;
+    env.env_id = static_cast<uint32_t>(k);
+    env.num_envs = shards[k];
+    env.seed = k == 0 ? base.seed : core::DeriveSeed(base.seed, kEnvShardSeedStream + k);
+    env.max_transitions = shards.size() == 1 ? base.max_transitions : vector_steps * shards[k];
+    COSAFE_RETURN_IF_ERROR(cluster->StartEnvSim(env));
+  }
+  return TransitionJoiner::Create(shards);
+}
+
+// The next joined vector step; DeadlineExceeded when no transition came for
+// `timeout` (at env step `steps`).
+absl::StatusOr<transport::TransitionBatch> NextTransition(
+    transport::Subscriber<transport::TransitionBatch>& sub, TransitionJoiner& joiner,
+    absl::Duration timeout, int64_t steps) {
+  for (;;) {
+    if (std::optional<transport::TransitionBatch> joined = joiner.Pop()) return *std::move(joined);
+    std::optional<transport::TransitionBatch> t = sub.Take(timeout);
+    if (!t.has_value()) {
+      return absl::DeadlineExceededError(absl::StrCat("no transition from env-sim for ",
+                                                      absl::FormatDuration(timeout),
+                                                      " (at env step ", steps, ")"));
+    }
+    COSAFE_RETURN_IF_ERROR(joiner.Push(*std::move(t)));
+  }
+}
 
 }  // namespace
 
@@ -437,7 +478,7 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   env.spec = run.spec;
   env.seed = run.seed;
   env.max_transitions = total;
-  COSAFE_RETURN_IF_ERROR(cluster_->StartEnvSim(env));
+  COSAFE_ASSIGN_OR_RETURN(TransitionJoiner joiner, StartEnvSims(cluster_, env, n));
 
   TransitionFeed feed(n);
   rl::EpisodeTracker tracker(n);
@@ -464,12 +505,9 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   Report(run, progress_now("train"));
   while (steps < total) {
     if (run.cancel) return absl::CancelledError("cancelled during training");
-    std::optional<transport::TransitionBatch> t = transitions->Take(options_.transition_timeout);
-    if (!t.has_value()) {
-      return absl::DeadlineExceededError(absl::StrCat(
-          "no transition from env-sim for ", absl::FormatDuration(options_.transition_timeout),
-          " (at env step ", steps, ")"));
-    }
+    COSAFE_ASSIGN_OR_RETURN(
+        std::optional<transport::TransitionBatch> t,
+        NextTransition(*transitions, joiner, options_.transition_timeout, steps));
     COSAFE_RETURN_IF_ERROR(feed.Accept(*t, steps + n));
     steps += n;
     ++vector_steps;
@@ -606,7 +644,7 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   env.spec = run.spec;
   env.seed = opts.seed;
   env.max_transitions = opts.total_steps;
-  COSAFE_RETURN_IF_ERROR(cluster_->StartEnvSim(env));
+  COSAFE_ASSIGN_OR_RETURN(TransitionJoiner joiner, StartEnvSims(cluster_, env, opts.num_envs));
 
   // ---- training -----------------------------------------------------------
   TransitionFeed feed(opts.num_envs);
@@ -632,12 +670,9 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   Report(run, progress_now("train"));
   while (trainer->steps() < opts.total_steps) {
     if (run.cancel) return absl::CancelledError("cancelled during training");
-    std::optional<transport::TransitionBatch> t = transitions->Take(options_.transition_timeout);
-    if (!t.has_value()) {
-      return absl::DeadlineExceededError(absl::StrCat(
-          "no transition from env-sim for ", absl::FormatDuration(options_.transition_timeout),
-          " (at env step ", trainer->steps(), ")"));
-    }
+    COSAFE_ASSIGN_OR_RETURN(
+        std::optional<transport::TransitionBatch> t,
+        NextTransition(*transitions, joiner, options_.transition_timeout, trainer->steps()));
     COSAFE_RETURN_IF_ERROR(feed.Accept(*t, trainer->steps() + t->num_envs()));
     COSAFE_RETURN_IF_ERROR(trainer->ObserveVecStep(t->obs, t->action, feed.result()));
     if (trainer->vector_steps() % options_.policy_sync_every == 0) {

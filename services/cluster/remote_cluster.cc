@@ -1,0 +1,422 @@
+#include "services/cluster/remote_cluster.h"
+
+#include <netdb.h>
+#include <sys/socket.h>
+
+#include <algorithm>
+#include <chrono>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "libs/core/logging.h"
+#include "libs/core/status.h"
+#include "services/cluster/run_config_proto.h"
+#include "services/common/grpc_server.h"
+
+namespace cosafe::services {
+namespace {
+
+namespace envsim = ::cosafe::envsim::v1;
+namespace policy = ::cosafe::policy::v1;
+namespace safetyfilter = ::cosafe::safetyfilter::v1;
+
+// Splits HOST:PORT ([v6]:PORT accepted).
+absl::Status SplitHostPort(const std::string& host_port, std::string* host, std::string* port) {
+  const size_t colon = host_port.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == host_port.size()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("address must be HOST:PORT, got '", host_port, "'"));
+  }
+  *host = host_port.substr(0, colon);
+  *port = host_port.substr(colon + 1);
+  if (host->size() > 2 && host->front() == '[' && host->back() == ']') {
+    *host = host->substr(1, host->size() - 2);
+  }
+  for (char c : *port) {
+    if (c < '0' || c > '9') {
+      return absl::InvalidArgumentError(
+          absl::StrCat("port of '", host_port, "' is not a number"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+bool Unreachable(const grpc::Status& s) {
+  return s.error_code() == grpc::StatusCode::UNAVAILABLE ||
+         s.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED;
+}
+
+}  // namespace
+
+absl::Status ValidateRemoteClusterOptions(const RemoteClusterOptions& o) {
+  std::string host, port;
+  if (o.policy_server.empty()) {
+    return absl::InvalidArgumentError("RemoteClusterOptions.policy_server is required");
+  }
+  COSAFE_RETURN_IF_ERROR(SplitHostPort(o.policy_server, &host, &port));
+  if (o.safety_filter.empty()) {
+    return absl::InvalidArgumentError("RemoteClusterOptions.safety_filter is required");
+  }
+  COSAFE_RETURN_IF_ERROR(SplitHostPort(o.safety_filter, &host, &port));
+  if (o.env_sims.empty()) {
+    return absl::InvalidArgumentError("RemoteClusterOptions.env_sims needs at least one address");
+  }
+  for (const std::string& e : o.env_sims) COSAFE_RETURN_IF_ERROR(SplitHostPort(e, &host, &port));
+  if (o.call_deadline_ms < 1) {
+    return absl::InvalidArgumentError("RemoteClusterOptions.call_deadline_ms must be >= 1");
+  }
+  if (o.watchdog_period_ms < 10) {
+    return absl::InvalidArgumentError("RemoteClusterOptions.watchdog_period_ms must be >= 10");
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::vector<std::string>> ResolveAll(const std::string& host_port) {
+  std::string host, port;
+  COSAFE_RETURN_IF_ERROR(SplitHostPort(host_port, &host, &port));
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* found = nullptr;
+  const int rc = getaddrinfo(host.c_str(), port.c_str(), &hints, &found);
+  if (rc != 0) {
+    return absl::NotFoundError(absl::StrCat("cannot resolve '", host, "': ", gai_strerror(rc)));
+  }
+  std::vector<std::string> out;
+  for (addrinfo* a = found; a != nullptr; a = a->ai_next) {
+    char name[NI_MAXHOST];
+    if (getnameinfo(a->ai_addr, a->ai_addrlen, name, sizeof(name), nullptr, 0, NI_NUMERICHOST) !=
+        0) {
+      continue;
+    }
+    const std::string addr(name);
+    out.push_back(addr.find(':') != std::string::npos ? absl::StrCat("[", addr, "]:", port)
+                                                       : absl::StrCat(addr, ":", port));
+  }
+  freeaddrinfo(found);
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  if (out.empty()) return absl::NotFoundError(absl::StrCat("'", host, "' has no address"));
+  return out;
+}
+
+absl::StatusOr<std::unique_ptr<RemoteClusterControl>> RemoteClusterControl::Create(
+    RemoteClusterOptions options) {
+  COSAFE_RETURN_IF_ERROR(ValidateRemoteClusterOptions(options));
+  std::unique_ptr<RemoteClusterControl> c(new RemoteClusterControl(std::move(options)));
+  c->watchdog_ = std::thread([raw = c.get()] { raw->WatchdogLoop(); });
+  return c;
+}
+
+RemoteClusterControl::RemoteClusterControl(RemoteClusterOptions options)
+    : options_(std::move(options)),
+      policy_(policy::PolicyServer::NewStub(MakeServiceChannel(options_.policy_server))),
+      filter_(safetyfilter::SafetyFilter::NewStub(MakeServiceChannel(options_.safety_filter))) {}
+
+RemoteClusterControl::~RemoteClusterControl() {
+  stop_.Notify();
+  if (watchdog_.joinable()) watchdog_.join();
+}
+
+absl::Status RemoteClusterControl::WaitUntilReachable(int64_t timeout_ms) {
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  const auto wait = [&](absl::string_view what, const std::string& address,
+                        const auto& probe) -> absl::Status {
+    for (;;) {
+      const grpc::Status s = probe();
+      if (!Unreachable(s)) return absl::OkStatus();
+      if (std::chrono::steady_clock::now() >= until) {
+        return absl::UnavailableError(
+            absl::StrCat(what, " at ", address, " is not reachable: ", s.error_message()));
+      }
+      if (stop_.WaitForNotificationWithTimeout(absl::Milliseconds(100))) {
+        return absl::CancelledError("stopping");
+      }
+    }
+  };
+  COSAFE_RETURN_IF_ERROR(wait("policy server", options_.policy_server, [&] {
+    policy::GetStatsRequest r;
+    r.set_run_id("-");
+    policy::PolicyServerStats out;
+    return policy_->GetStats(ContextWithDeadline(500).get(), r, &out);
+  }));
+  COSAFE_RETURN_IF_ERROR(wait("safety filter", options_.safety_filter, [&] {
+    safetyfilter::GetStatsRequest r;
+    r.set_run_id("-");
+    safetyfilter::SafetyFilterStats out;
+    return filter_->GetStats(ContextWithDeadline(500).get(), r, &out);
+  }));
+  EnvSimCount();
+  for (uint32_t k = 0; k < static_cast<uint32_t>(env_sim_addresses().size()); ++k) {
+    envsim::EnvSim::Stub* stub = EnvStub(k);
+    COSAFE_RETURN_IF_ERROR(wait("env-sim", env_sim_addresses()[k], [&] {
+      envsim::GetStatsRequest r;
+      r.set_run_id("-");
+      envsim::EnvSimStats out;
+      return stub->GetStats(ContextWithDeadline(500).get(), r, &out);
+    }));
+  }
+  return absl::OkStatus();
+}
+
+int RemoteClusterControl::EnvSimCount() const {
+  std::vector<std::string> addresses;
+  for (const std::string& e : options_.env_sims) {
+    absl::StatusOr<std::vector<std::string>> resolved = ResolveAll(e);
+    if (!resolved.ok()) {
+      COSAFE_LOG_WARN("remote cluster: env-sim {}: {}", e, resolved.status().ToString());
+      addresses.push_back(e);
+      continue;
+    }
+    addresses.insert(addresses.end(), resolved->begin(), resolved->end());
+  }
+  absl::MutexLock lock(&mu_);
+  env_addresses_ = addresses;
+  for (const std::string& a : env_addresses_) {
+    if (env_stubs_.count(a) == 0) {
+      env_stubs_[a] = std::shared_ptr<envsim::EnvSim::Stub>(
+          envsim::EnvSim::NewStub(MakeServiceChannel(a)).release());
+    }
+  }
+  return static_cast<int>(env_addresses_.size());
+}
+
+std::vector<std::string> RemoteClusterControl::env_sim_addresses() const {
+  absl::MutexLock lock(&mu_);
+  return env_addresses_;
+}
+
+envsim::EnvSim::Stub* RemoteClusterControl::EnvStub(uint32_t env_id) const {
+  absl::MutexLock lock(&mu_);
+  if (env_id >= env_addresses_.size()) return nullptr;
+  return env_stubs_.at(env_addresses_[env_id]).get();
+}
+
+absl::Status RemoteClusterControl::StartPolicyServer(const PolicyRunConfig& config) {
+  policy::ConfigureRequest request;
+  *request.mutable_config() = ToPolicyServerConfig(config);
+  policy::ConfigureResponse response;
+  COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
+      policy_->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), request, &response),
+      absl::StrCat("PolicyServer.Configure at ", options_.policy_server)));
+  absl::MutexLock lock(&mu_);
+  RunState& run = runs_[config.run_id];
+  run.policy = request.config();
+  run.has_policy = true;
+  return absl::OkStatus();
+}
+
+absl::Status RemoteClusterControl::StartSafetyFilter(const SafetyFilterRunConfig& config) {
+  safetyfilter::ConfigureRequest request;
+  *request.mutable_config() = ToSafetyFilterConfig(config);
+  safetyfilter::ConfigureResponse response;
+  COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
+      filter_->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), request, &response),
+      absl::StrCat("SafetyFilter.Configure at ", options_.safety_filter)));
+  absl::MutexLock lock(&mu_);
+  RunState& run = runs_[config.run_id];
+  run.filter = request.config();
+  run.has_filter = true;
+  return absl::OkStatus();
+}
+
+absl::Status RemoteClusterControl::StartEnvSim(const EnvSimRunConfig& config) {
+  envsim::EnvSim::Stub* stub = EnvStub(config.env_id);
+  if (stub == nullptr) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "env_id ", config.env_id, " has no env-sim (the cluster has ", env_sim_addresses().size(),
+        "; EnvSimCount() resolves them)"));
+  }
+  const std::string address = env_sim_addresses()[config.env_id];
+  envsim::ConfigureRequest configure;
+  *configure.mutable_config() = ToEnvSimConfig(config);
+  envsim::ConfigureResponse configured;
+  COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
+      stub->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), configure, &configured),
+      absl::StrCat("EnvSim.Configure at ", address)));
+  envsim::StartRequest start;
+  start.set_run_id(config.run_id);
+  start.set_env_id(config.env_id);
+  envsim::StartResponse started;
+  COSAFE_RETURN_IF_ERROR(
+      FromGrpcStatus(stub->Start(ContextWithDeadline(options_.call_deadline_ms).get(), start,
+                                 &started),
+                     absl::StrCat("EnvSim.Start at ", address)));
+  absl::MutexLock lock(&mu_);
+  runs_[config.run_id].env_ids.push_back(config.env_id);
+  return absl::OkStatus();
+}
+
+void RemoteClusterControl::StopRun(const std::string& run_id) {
+  RunState run;
+  {
+    absl::MutexLock lock(&mu_);
+    auto it = runs_.find(run_id);
+    if (it == runs_.end()) return;
+    run = std::move(it->second);
+    runs_.erase(it);
+  }
+  const auto log_error = [&](const grpc::Status& s, absl::string_view what) {
+    if (!s.ok() && s.error_code() != grpc::StatusCode::UNIMPLEMENTED) {
+      COSAFE_LOG_WARN("remote cluster: run {}: {}: {}", run_id, std::string(what), s.error_message());
+    }
+  };
+  for (uint32_t k : run.env_ids) {
+    envsim::EnvSim::Stub* stub = EnvStub(k);
+    if (stub == nullptr) continue;
+    envsim::StopRequest stop;
+    stop.set_run_id(run_id);
+    stop.set_env_id(k);
+    envsim::StopResponse stopped;
+    log_error(stub->Stop(ContextWithDeadline(options_.call_deadline_ms).get(), stop, &stopped),
+              "EnvSim.Stop");
+    envsim::ReleaseRequest release;
+    release.set_run_id(run_id);
+    release.set_env_id(k);
+    envsim::ReleaseResponse released;
+    log_error(
+        stub->Release(ContextWithDeadline(options_.call_deadline_ms).get(), release, &released),
+        "EnvSim.Release");
+  }
+  if (run.has_policy) {
+    policy::ReleaseRequest r;
+    r.set_run_id(run_id);
+    policy::ReleaseResponse out;
+    log_error(policy_->Release(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out),
+              "PolicyServer.Release");
+  }
+  if (run.has_filter) {
+    safetyfilter::ReleaseRequest r;
+    r.set_run_id(run_id);
+    safetyfilter::ReleaseResponse out;
+    log_error(filter_->Release(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out),
+              "SafetyFilter.Release");
+  }
+}
+
+int64_t RemoteClusterControl::EnvTransitions(const std::string& run_id,
+                                             const std::vector<uint32_t>& env_ids) {
+  int64_t transitions = 0;
+  for (uint32_t k : env_ids) {
+    envsim::EnvSim::Stub* stub = EnvStub(k);
+    if (stub == nullptr) continue;
+    envsim::GetStatsRequest r;
+    r.set_run_id(run_id);
+    r.set_env_id(k);
+    envsim::EnvSimStats out;
+    if (stub->GetStats(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out).ok()) {
+      transitions += out.transitions();
+    }
+  }
+  return transitions;
+}
+
+RunServiceStats RemoteClusterControl::Stats(const std::string& run_id) {
+  RunServiceStats s;
+  std::vector<uint32_t> env_ids;
+  {
+    absl::MutexLock lock(&mu_);
+    auto it = runs_.find(run_id);
+    if (it == runs_.end()) return s;
+    env_ids = it->second.env_ids;
+  }
+  for (uint32_t k : env_ids) {
+    envsim::EnvSim::Stub* stub = EnvStub(k);
+    if (stub == nullptr) continue;
+    envsim::GetStatsRequest r;
+    r.set_run_id(run_id);
+    r.set_env_id(k);
+    envsim::EnvSimStats out;
+    if (stub->GetStats(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out).ok()) {
+      s.env_vector_steps += static_cast<uint64_t>(out.vector_steps());
+      s.env_stale_actions += static_cast<uint64_t>(out.stale_actions());
+    }
+  }
+  {
+    policy::GetStatsRequest r;
+    r.set_run_id(run_id);
+    policy::PolicyServerStats out;
+    if (policy_->GetStats(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out).ok()) {
+      s.policy_answered = static_cast<uint64_t>(out.answered_batches());
+      s.policy_swaps = static_cast<uint64_t>(out.swaps());
+    }
+  }
+  {
+    safetyfilter::GetStatsRequest r;
+    r.set_run_id(run_id);
+    safetyfilter::SafetyFilterStats out;
+    if (filter_->GetStats(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out).ok()) {
+      s.filter_decisions = static_cast<uint64_t>(out.decisions());
+      s.filter_interventions = static_cast<uint64_t>(out.interventions());
+      s.filter_nonfinite_replaced = static_cast<uint64_t>(out.nonfinite_replaced());
+    }
+  }
+  return s;
+}
+
+void RemoteClusterControl::WatchdogLoop() {
+  while (!stop_.WaitForNotificationWithTimeout(absl::Milliseconds(options_.watchdog_period_ms))) {
+    std::vector<std::string> ids;
+    {
+      absl::MutexLock lock(&mu_);
+      for (const auto& [id, run] : runs_) ids.push_back(id);
+    }
+    for (const std::string& id : ids) CheckRun(id);
+  }
+}
+
+void RemoteClusterControl::CheckRun(const std::string& run_id) {
+  RunState run;
+  {
+    absl::MutexLock lock(&mu_);
+    auto it = runs_.find(run_id);
+    if (it == runs_.end()) return;
+    run = it->second;
+  }
+  if (run.has_policy) {
+    policy::GetStatsRequest r;
+    r.set_run_id(run_id);
+    policy::PolicyServerStats out;
+    const grpc::Status s = policy_->GetStats(ContextWithDeadline(1000).get(), r, &out);
+    if (s.error_code() == grpc::StatusCode::NOT_FOUND) {
+      policy::ConfigureRequest again;
+      *again.mutable_config() = run.policy;
+      const int64_t done = EnvTransitions(run_id, run.env_ids);
+      again.mutable_config()->set_random_steps(
+          std::max<int64_t>(0, run.policy.random_steps() - done));
+      policy::ConfigureResponse response;
+      const grpc::Status c = policy_->Configure(
+          ContextWithDeadline(options_.call_deadline_ms).get(), again, &response);
+      if (c.ok()) {
+        ++reconfigures_;
+        COSAFE_LOG_WARN(
+            "remote cluster: the policy server at {} lost run {} (restarted?): configured "
+            "again after {} env transitions",
+            options_.policy_server, run_id, done);
+      } else {
+        COSAFE_LOG_WARN("remote cluster: run {}: reconfiguring the policy server: {}", run_id,
+                        c.error_message());
+      }
+    }
+  }
+  if (run.has_filter) {
+    safetyfilter::GetStatsRequest r;
+    r.set_run_id(run_id);
+    safetyfilter::SafetyFilterStats out;
+    const grpc::Status s = filter_->GetStats(ContextWithDeadline(1000).get(), r, &out);
+    if (s.error_code() == grpc::StatusCode::NOT_FOUND) {
+      safetyfilter::ConfigureRequest again;
+      *again.mutable_config() = run.filter;
+      safetyfilter::ConfigureResponse response;
+      const grpc::Status c = filter_->Configure(
+          ContextWithDeadline(options_.call_deadline_ms).get(), again, &response);
+      if (c.ok()) {
+        ++reconfigures_;
+        COSAFE_LOG_WARN("remote cluster: the safety filter at {} lost run {}: configured again",
+                        options_.safety_filter, run_id);
+      }
+    }
+  }
+}
+
+}  // namespace cosafe::services
