@@ -1,9 +1,10 @@
 # The cosafe CLI (main.cc) and its library (the query commands, table
-# formatting, the progress bar) that the tests link.
+# formatting, the progress bar) that the tests link. The query commands read
+# through cosafe::metrics_reader (a local store or a remote one, --server).
 find_package(CLI11 REQUIRED)
 
 cosafe_library(cli_lib SOURCES query_commands.cc table.cc progress_bar.cc
-  DEPS cosafe::store cosafe::core absl::status absl::statusor absl::strings absl::str_format)
+  DEPS cosafe::metrics_reader cosafe::store cosafe::core absl::status absl::statusor absl::strings absl::str_format)
 
 # `cosafe report` (report_command.{h,cc}) defines cosafe_report_command;
 # `cosafe run` (run_command.{h,cc}) links the services named by

@@ -2,16 +2,18 @@
 //
 //   cosafe run FILE.yaml [--db PATH] [--set key=value ...] [--variant NAME]
 //              [--quiet] [--no-report] [--report-dir DIR]
-//   cosafe runs [--db PATH] [--experiment NAME] [--status S] [--limit N]
-//   cosafe show RUN [--db PATH]
-//   cosafe metrics RUN [--key K ...] [--csv] [--db PATH]
-//   cosafe compare RUN RUN... [--key K ...] [--db PATH]
-//   cosafe report RUN -o DIR [--db PATH]
+//   cosafe runs [--db PATH | --server HOST:PORT] [--experiment NAME] [--status S] [--limit N]
+//   cosafe show RUN [--db PATH | --server HOST:PORT]
+//   cosafe metrics RUN [--key K ...] [--csv] [--db PATH | --server HOST:PORT]
+//   cosafe compare RUN RUN... [--key K ...] [--db PATH | --server HOST:PORT]
+//   cosafe report RUN -o DIR [--db PATH | --server HOST:PORT]
 //
 // This file only parses and dispatches: the query commands live in
 // query_commands.{h,cc}, `run` in run_command.{h,cc}, `report` in
 // report_command.{h,cc}. Query commands open the database read-only and
-// never create it. Errors go to stderr as "cosafe: error: ..."; the exit
+// never create it, or, with --server, read a remote metrics store
+// (cosafe-metrics-store) through the same MetricsReader, so the output is
+// the same. Errors go to stderr as "cosafe: error: ..."; the exit
 // code is 2 for a usage error (bad arguments or experiment file), 1 for a
 // runtime error, 0 on success.
 #include <cstdio>
@@ -54,16 +56,27 @@ int ExitCodeFor(const absl::Status& status) {
   return absl::IsInvalidArgument(status) ? kExitUsage : kExitRuntime;
 }
 
-// Opens the database read-only and runs `command` on it.
+// Where a query command reads: the database (read-only) or, when `server`
+// is set, the metrics store serving there; runs `command` on it.
 template <typename Command>
-int Query(const std::string& db_path, Command command) {
+int Query(const std::string& db_path, const std::string& server, Command command) {
+  if (!server.empty()) {
+    auto reader = OpenServerForQuery(server);
+    if (!reader.ok()) return ExitCodeFor(reader.status());
+    return ExitCodeFor(command(**reader));
+  }
   auto store = OpenStoreForQuery(db_path);
   if (!store.ok()) return ExitCodeFor(store.status());
-  return ExitCodeFor(command(**store));
+  services::StoreMetricsReader reader(store->get());
+  return ExitCodeFor(command(reader));
 }
 
-void AddDbOption(CLI::App* app, std::string* db) {
-  app->add_option("--db", *db, "SQLite metrics database")->capture_default_str();
+void AddSourceOptions(CLI::App* app, std::string* db, std::string* server) {
+  CLI::Option* db_option =
+      app->add_option("--db", *db, "SQLite metrics database")->capture_default_str();
+  app->add_option("--server", *server,
+                  "Read a remote metrics store (cosafe-metrics-store) at HOST:PORT instead")
+      ->excludes(db_option);
 }
 
 int Main(int argc, char** argv) {
@@ -95,9 +108,10 @@ int Main(int argc, char** argv) {
                   "Where the report goes (default: output.report_dir or runs/<run id>/report)");
 
   std::string db = kDefaultDb;
+  std::string server;  // --server of the query commands; "" = --db
   RunsArgs runs_args;
   CLI::App* runs = app.add_subcommand("runs", "List runs, newest first");
-  AddDbOption(runs, &db);
+  AddSourceOptions(runs, &db, &server);
   runs->add_option("--experiment,-e", runs_args.experiment, "Only this experiment");
   runs->add_option("--status,-s", runs_args.status,
                    "Only this status: RUNNING, FINISHED, FAILED or CANCELLED");
@@ -108,7 +122,7 @@ int Main(int argc, char** argv) {
   CLI::App* show = app.add_subcommand("show", "One run: record, params, metrics, episodes");
   show->add_option("RUN", show_args.run, "Run id or a unique prefix (>= 6 characters)")
       ->required();
-  AddDbOption(show, &db);
+  AddSourceOptions(show, &db, &server);
 
   MetricsArgs metrics_args;
   CLI::App* metrics = app.add_subcommand("metrics", "A run's metric series");
@@ -117,7 +131,7 @@ int Main(int argc, char** argv) {
   metrics->add_option("--key,-k", metrics_args.keys, "Only this key (repeatable)")
       ->allow_extra_args(false);
   metrics->add_flag("--csv", metrics_args.csv, "CSV on stdout: key,step,timestamp_ms,value");
-  AddDbOption(metrics, &db);
+  AddSourceOptions(metrics, &db, &server);
 
   CompareArgs compare_args;
   CLI::App* compare = app.add_subcommand("compare", "Runs side by side");
@@ -127,7 +141,7 @@ int Main(int argc, char** argv) {
   compare->add_option("--key,-k", compare_args.keys,
                       "Only this metric key (repeatable; default: keys every run has)")
       ->allow_extra_args(false);
-  AddDbOption(compare, &db);
+  AddSourceOptions(compare, &db, &server);
 
   SubmitArgs submit_args;
   CLI::App* submit = app.add_subcommand("submit", "Submit an experiment file to a learner (--server)");
@@ -154,7 +168,7 @@ int Main(int argc, char** argv) {
   report->add_option("RUN", report_run, "Run id or a unique prefix (>= 6 characters)")
       ->required();
   report->add_option("-o,--out", report_dir, "Output directory")->required();
-  AddDbOption(report, &db);
+  AddSourceOptions(report, &db, &server);
 
   try {
     app.parse(argc, argv);
@@ -181,21 +195,27 @@ int Main(int argc, char** argv) {
   if (*submit) return ExitCodeFor(SubmitCommand(submit_args, std::cout));
   if (*watch) return ExitCodeFor(WatchCommand(watch_args, std::cout));
   if (*runs) {
-    return Query(db, [&](store::MetricsStore& s) { return RunsCommand(s, runs_args, std::cout); });
+    return Query(db, server,
+                 [&](services::MetricsReader& s) { return RunsCommand(s, runs_args, std::cout); });
   }
   if (*show) {
-    return Query(db, [&](store::MetricsStore& s) { return ShowCommand(s, show_args, std::cout); });
+    return Query(db, server,
+                 [&](services::MetricsReader& s) { return ShowCommand(s, show_args, std::cout); });
   }
   if (*metrics) {
-    return Query(db,
-                 [&](store::MetricsStore& s) { return MetricsCommand(s, metrics_args, std::cout); });
+    return Query(db, server,
+                 [&](services::MetricsReader& s) {
+                   return MetricsCommand(s, metrics_args, std::cout);
+                 });
   }
   if (*compare) {
-    return Query(db,
-                 [&](store::MetricsStore& s) { return CompareCommand(s, compare_args, std::cout); });
+    return Query(db, server,
+                 [&](services::MetricsReader& s) {
+                   return CompareCommand(s, compare_args, std::cout);
+                 });
   }
   if (*report) {
-    return Query(db, [&](store::MetricsStore& s) -> absl::Status {
+    return Query(db, server, [&](services::MetricsReader& s) -> absl::Status {
       COSAFE_ASSIGN_OR_RETURN(const std::string run_id, ResolveRunId(s, report_run));
       COSAFE_ASSIGN_OR_RETURN(const std::string index, WriteRunReport(s, run_id, report_dir));
       std::cout << index << "\n";

@@ -20,6 +20,7 @@
 namespace cosafe::cli {
 namespace {
 
+using services::MetricsReader;
 using store::MetricsStore;
 using store::RunRecord;
 
@@ -67,7 +68,7 @@ std::string CandidateLines(const std::vector<RunRecord>& runs) {
 }
 
 // The latest value of `key`, or nullopt when the run has none.
-absl::StatusOr<std::optional<double>> LatestValue(MetricsStore& store, absl::string_view run_id,
+absl::StatusOr<std::optional<double>> LatestValue(MetricsReader& store, absl::string_view run_id,
                                                   absl::string_view key) {
   auto point = store.LatestMetric(run_id, key);
   if (point.ok()) return std::optional<double>(point->value);
@@ -132,7 +133,14 @@ absl::StatusOr<std::unique_ptr<MetricsStore>> OpenStoreForQuery(const std::strin
   return MetricsStore::Open(db_path, options);
 }
 
-absl::StatusOr<std::string> ResolveRunId(MetricsStore& store, absl::string_view id_or_prefix) {
+absl::StatusOr<std::unique_ptr<MetricsReader>> OpenServerForQuery(const std::string& server,
+                                                                  int64_t deadline_ms) {
+  auto reader = services::GrpcMetricsReader::Create(server, deadline_ms);
+  if (!reader.ok()) return core::Annotate(reader.status(), "--server");
+  return std::unique_ptr<MetricsReader>(std::move(*reader));
+}
+
+absl::StatusOr<std::string> ResolveRunId(MetricsReader& store, absl::string_view id_or_prefix) {
   const std::string prefix = absl::AsciiStrToLower(absl::StripAsciiWhitespace(id_or_prefix));
   if (prefix.size() < kMinRunPrefix) {
     return absl::InvalidArgumentError(
@@ -140,7 +148,7 @@ absl::StatusOr<std::string> ResolveRunId(MetricsStore& store, absl::string_view 
                      kMinRunPrefix, " characters (see `cosafe runs`)"));
   }
   if (auto exact = store.GetRun(prefix); exact.ok()) return exact->run_id;
-  COSAFE_ASSIGN_OR_RETURN(std::vector<RunRecord> all, store.ListRuns());
+  COSAFE_ASSIGN_OR_RETURN(std::vector<RunRecord> all, store.ListRuns({}));
   std::vector<RunRecord> matches;
   for (RunRecord& r : all) {
     if (absl::StartsWith(r.run_id, prefix)) matches.push_back(r);
@@ -153,14 +161,14 @@ absl::StatusOr<std::string> ResolveRunId(MetricsStore& store, absl::string_view 
   }
   if (all.empty()) {
     return absl::NotFoundError(absl::StrCat("no run '", prefix, "': the metrics database '",
-                                            store.path(), "' has no runs"));
+                                            store.source(), "' has no runs"));
   }
   return absl::NotFoundError(absl::StrCat("no run id starts with '", prefix, "' in '",
-                                          store.path(), "'; the newest runs are:",
+                                          store.source(), "'; the newest runs are:",
                                           CandidateLines(all)));
 }
 
-absl::Status RunsCommand(MetricsStore& store, const RunsArgs& args, std::ostream& out) {
+absl::Status RunsCommand(MetricsReader& store, const RunsArgs& args, std::ostream& out) {
   store::RunFilter filter;
   if (args.limit < 0) {
     return absl::InvalidArgumentError(absl::StrCat("--limit must be >= 0, got ", args.limit));
@@ -178,7 +186,7 @@ absl::Status RunsCommand(MetricsStore& store, const RunsArgs& args, std::ostream
       std::vector<std::string> names;
       for (const auto& e : known) names.push_back(e.name);
       return absl::NotFoundError(absl::StrCat(
-          "--experiment: no experiment '", args.experiment, "' in '", store.path(), "'",
+          "--experiment: no experiment '", args.experiment, "' in '", store.source(), "'",
           names.empty() ? std::string(" (it has none)")
                         : absl::StrCat("; known: ", absl::StrJoin(names, ", "))));
     }
@@ -188,7 +196,7 @@ absl::Status RunsCommand(MetricsStore& store, const RunsArgs& args, std::ostream
   COSAFE_ASSIGN_OR_RETURN(std::vector<RunRecord> runs, store.ListRuns(filter));
   if (runs.empty()) {
     const bool filtered = filter.status.has_value() || filter.experiment_id.has_value();
-    out << (filtered ? "no runs match" : "no runs") << " in '" << store.path() << "'\n";
+    out << (filtered ? "no runs match" : "no runs") << " in '" << store.source() << "'\n";
     return absl::OkStatus();
   }
 
@@ -227,7 +235,7 @@ absl::Status RunsCommand(MetricsStore& store, const RunsArgs& args, std::ostream
   return absl::OkStatus();
 }
 
-absl::Status ShowCommand(MetricsStore& store, const ShowArgs& args, std::ostream& out) {
+absl::Status ShowCommand(MetricsReader& store, const ShowArgs& args, std::ostream& out) {
   COSAFE_ASSIGN_OR_RETURN(const std::string run_id, ResolveRunId(store, args.run));
   COSAFE_ASSIGN_OR_RETURN(const RunRecord run, store.GetRun(run_id));
   COSAFE_ASSIGN_OR_RETURN(const auto params, store.GetParams(run_id));
@@ -299,14 +307,14 @@ absl::Status ShowCommand(MetricsStore& store, const ShowArgs& args, std::ostream
   return absl::OkStatus();
 }
 
-absl::Status MetricsCommand(MetricsStore& store, const MetricsArgs& args, std::ostream& out) {
+absl::Status MetricsCommand(MetricsReader& store, const MetricsArgs& args, std::ostream& out) {
   COSAFE_ASSIGN_OR_RETURN(const std::string run_id, ResolveRunId(store, args.run));
   std::vector<store::MetricSeries> series;
   if (args.keys.empty()) {
     COSAFE_ASSIGN_OR_RETURN(series, store.QueryRunMetrics(run_id));
   } else {
     for (const std::string& key : Deduplicated(args.keys)) {
-      COSAFE_ASSIGN_OR_RETURN(store::MetricSeries s, store.QueryMetrics(run_id, key));
+      COSAFE_ASSIGN_OR_RETURN(store::MetricSeries s, store.QueryMetrics(run_id, key, {}));
       if (s.size() == 0) {
         COSAFE_ASSIGN_OR_RETURN(const auto known, store.MetricKeys(run_id));
         return absl::NotFoundError(absl::StrCat(
@@ -379,7 +387,7 @@ absl::Status MetricsCommand(MetricsStore& store, const MetricsArgs& args, std::o
   return absl::OkStatus();
 }
 
-absl::Status CompareCommand(MetricsStore& store, const CompareArgs& args, std::ostream& out) {
+absl::Status CompareCommand(MetricsReader& store, const CompareArgs& args, std::ostream& out) {
   if (args.runs.size() < 2) {
     return absl::InvalidArgumentError(
         absl::StrCat("compare needs at least 2 runs, got ", args.runs.size()));

@@ -1,9 +1,12 @@
 // The read-only commands of the cosafe CLI: `runs`, `show`, `metrics` and
-// `compare`, over a MetricsStore (libs/store/metrics_store.h).
+// `compare`, over a MetricsReader (services/metrics_store/metrics_reader.h):
+// a local SQLite store (--db) or a remote metrics store (--server); the
+// output is the same for both, except where a message names the source.
 //
-// Each command is a function (store, args, out) -> Status so tests call it
+// Each command is a function (reader, args, out) -> Status so tests call it
 // without a process; clients/cli/main.cc only parses the command line, opens
-// the store with OpenStoreForQuery and maps the Status to an exit code.
+// the source with OpenStoreForQuery or OpenServerForQuery and maps the
+// Status to an exit code.
 //
 // Runs are named by their id or a unique prefix of it (at least
 // kMinRunPrefix characters, any case): ResolveRunId. Errors name what was
@@ -21,6 +24,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "libs/store/metrics_store.h"
+#include "services/metrics_store/metrics_reader.h"
 
 namespace cosafe::cli {
 
@@ -38,8 +42,18 @@ inline constexpr absl::string_view kMeanReturnKey = "eval/filtered/mean_return";
 // fails with the path named.
 absl::StatusOr<std::unique_ptr<store::MetricsStore>> OpenStoreForQuery(const std::string& db_path);
 
+// Deadline of each call to a metrics store given with --server, ms.
+inline constexpr int64_t kServerDeadlineMs = 10000;
+
+// A reader of the metrics store serving cosafe.metrics.v1 at `server`
+// (HOST:PORT); InvalidArgument naming --server for a malformed address.
+// Nothing is sent until the first command's call, which is Unavailable
+// quickly when nothing listens there.
+absl::StatusOr<std::unique_ptr<services::MetricsReader>> OpenServerForQuery(
+    const std::string& server, int64_t deadline_ms = kServerDeadlineMs);
+
 // The full id of the run whose id is `id_or_prefix` or starts with it.
-absl::StatusOr<std::string> ResolveRunId(store::MetricsStore& store,
+absl::StatusOr<std::string> ResolveRunId(services::MetricsReader& store,
                                          absl::string_view id_or_prefix);
 
 // `cosafe runs`: newest first.
@@ -49,7 +63,7 @@ struct RunsArgs {
   int64_t limit = 0;       // at most this many runs (>= 0); 0 = all
   int64_t now_ms = 0;      // "now" for the duration of running runs (ms since epoch); 0 = system clock
 };
-absl::Status RunsCommand(store::MetricsStore& store, const RunsArgs& args, std::ostream& out);
+absl::Status RunsCommand(services::MetricsReader& store, const RunsArgs& args, std::ostream& out);
 
 // `cosafe show RUN`: the record, params, tags, metric keys (count, last
 // step, last value), episodes per phase (count, mean return, mean cost,
@@ -58,7 +72,7 @@ struct ShowArgs {
   std::string run;     // id or unique prefix
   int64_t now_ms = 0;  // as RunsArgs::now_ms
 };
-absl::Status ShowCommand(store::MetricsStore& store, const ShowArgs& args, std::ostream& out);
+absl::Status ShowCommand(services::MetricsReader& store, const ShowArgs& args, std::ostream& out);
 
 // `cosafe metrics RUN`: without keys, one summary row per key (count,
 // first/last step, last value, min, max); with keys, their points (one key:
@@ -70,7 +84,7 @@ struct MetricsArgs {
   std::vector<std::string> keys;  // "" = every key
   bool csv = false;
 };
-absl::Status MetricsCommand(store::MetricsStore& store, const MetricsArgs& args,
+absl::Status MetricsCommand(services::MetricsReader& store, const MetricsArgs& args,
                             std::ostream& out);
 
 // `cosafe compare RUN RUN...`: one column per run; rows: name, status, seed,
@@ -81,7 +95,7 @@ struct CompareArgs {
   std::vector<std::string> runs;  // ids or unique prefixes; at least 2
   std::vector<std::string> keys;  // "" = the keys shared by all runs
 };
-absl::Status CompareCommand(store::MetricsStore& store, const CompareArgs& args,
+absl::Status CompareCommand(services::MetricsReader& store, const CompareArgs& args,
                             std::ostream& out);
 
 }  // namespace cosafe::cli

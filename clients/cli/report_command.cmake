@@ -6,6 +6,7 @@ include_guard(GLOBAL)
 add_library(cosafe_report_command STATIC ${CMAKE_CURRENT_LIST_DIR}/report_command.cc)
 add_library(cosafe::report_command ALIAS cosafe_report_command)
 target_include_directories(cosafe_report_command PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(cosafe_report_command PUBLIC cosafe::report cosafe::store cosafe::core
+target_link_libraries(cosafe_report_command PUBLIC cosafe::report cosafe::metrics_reader
+  cosafe::store cosafe::core
   absl::status absl::statusor absl::strings)
 cosafe_warnings(cosafe_report_command)

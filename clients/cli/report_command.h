@@ -1,5 +1,7 @@
 // `cosafe report RUN -o DIR` (issue 4): reads what the learner stored for a
-// run from the metrics store and writes one self-contained HTML page,
+// run from the metrics store (a MetricsReader: the local SQLite file with
+// --db or a remote metrics store with --server, the page is the same but
+// for the footer naming the source) and writes one self-contained HTML page,
 // DIR/index.html, with SVG figures (libs/report).
 //
 // Everything is optional: a section whose data is absent is skipped, so a
@@ -33,6 +35,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "libs/store/metrics_store.h"
+#include "services/metrics_store/metrics_reader.h"
 
 namespace cosafe::cli {
 
@@ -48,12 +51,20 @@ absl::Status ValidateRunReportOptions(const RunReportOptions& options);
 // The report page of `run_id` (HTML text). NotFound naming the id for an
 // unknown run; other store errors pass through. A malformed artifact
 // becomes a note in its section, not an error.
+absl::StatusOr<std::string> RenderRunReport(services::MetricsReader& reader,
+                                            const std::string& run_id,
+                                            const RunReportOptions& options = {});
+// The same over a local store.
 absl::StatusOr<std::string> RenderRunReport(store::MetricsStore& store, const std::string& run_id,
                                             const RunReportOptions& options = {});
 
 // Renders the report and writes it atomically to `out_dir`/index.html,
 // creating `out_dir`; returns the file's path. Nothing is written when the
 // run is unknown (NotFound naming the id) or rendering fails.
+absl::StatusOr<std::string> WriteRunReport(services::MetricsReader& reader,
+                                           const std::string& run_id, const std::string& out_dir,
+                                           const RunReportOptions& options = {});
+// The same over a local store.
 absl::StatusOr<std::string> WriteRunReport(store::MetricsStore& store, const std::string& run_id,
                                            const std::string& out_dir,
                                            const RunReportOptions& options = {});

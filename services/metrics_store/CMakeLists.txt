@@ -1,6 +1,17 @@
 # metrics-store: the SQLite metrics store as a service (async batched writer),
 # its gRPC front end (cosafe.metrics.v1.MetricsStore) and the gRPC client of
 # the services' MetricsClient interface.
+# cosafe::metrics_reader: the read side (MetricsReader) over a local store
+# or over cosafe.metrics.v1 (metrics_reader.{h,cc}); what the CLI's query
+# commands and `cosafe report` read through. Needs only the store and the
+# gRPC stubs, not the services.
+if(TARGET cosafe::grpc_proto)
+  cosafe_library(metrics_reader
+    SOURCES metrics_reader.cc
+    DEPS cosafe::store cosafe::core cosafe::grpc_proto gRPC::grpc++ absl::status absl::statusor
+         absl::strings)
+endif()
+
 if(NOT TARGET cosafe::service_common)
   message(STATUS "services: common not built yet; skipping metrics_store")
   return()

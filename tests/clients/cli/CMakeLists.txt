@@ -13,3 +13,14 @@ if(EXISTS ${PROJECT_SOURCE_DIR}/clients/cli/run_command.cc AND TARGET cosafe)
     COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>" COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(clients_cli_cli_bad_file_integration_test cosafe)
 endif()
+
+# The built `cosafe` binary with --db and with --server against one database
+# (served in the test process by MetricsStoreGrpcServer): identical output.
+if(TARGET cosafe AND TARGET cosafe::metrics_store_grpc)
+  cosafe_test(clients_cli_cli_server_integration_test SOURCES cli_server_integration_test.cc
+    DEPS cosafe::metrics_store_grpc cosafe::metrics_store_service cosafe::store cosafe::core
+    LABELS integration TIMEOUT 300)
+  target_compile_definitions(clients_cli_cli_server_integration_test PRIVATE
+    COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(clients_cli_cli_server_integration_test cosafe)
+endif()

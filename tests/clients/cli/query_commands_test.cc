@@ -147,6 +147,7 @@ class QueryCommandsTest : public ::testing::Test {
     ASSERT_TRUE(opened.ok()) << opened.status();
     store_ = std::move(*opened);
     ASSERT_TRUE(store_->read_only());
+    reader_ = std::make_unique<services::StoreMetricsReader>(store_.get());
   }
 
   std::string Run(const std::function<absl::Status(std::ostream&)>& command) {
@@ -163,12 +164,13 @@ class QueryCommandsTest : public ::testing::Test {
   std::string run_b_;
   std::vector<MetricPoint> points_a_;
   std::unique_ptr<MetricsStore> store_;
+  std::unique_ptr<services::StoreMetricsReader> reader_;  // over store_, as the CLI reads
 };
 
 TEST_F(QueryCommandsTest, RunsListsEveryRunNewestFirstWithKeyResults) {
   RunsArgs args;
   args.now_ms = kT0 + 105'000;
-  const std::string out = Run([&](std::ostream& o) { return RunsCommand(*store_, args, o); });
+  const std::string out = Run([&](std::ostream& o) { return RunsCommand(*reader_, args, o); });
   const auto lines = Lines(out);
   ASSERT_EQ(lines.size(), 5u) << out;  // header, rule, 3 runs
   EXPECT_THAT(lines[0], HasSubstr("safety_rate"));
@@ -199,37 +201,37 @@ TEST_F(QueryCommandsTest, RunsListsEveryRunNewestFirstWithKeyResults) {
 TEST_F(QueryCommandsTest, RunsFilters) {
   RunsArgs args;
   args.status = "finished";
-  std::string out = Run([&](std::ostream& o) { return RunsCommand(*store_, args, o); });
+  std::string out = Run([&](std::ostream& o) { return RunsCommand(*reader_, args, o); });
   EXPECT_EQ(Lines(out).size(), 3u) << out;
   EXPECT_THAT(out, HasSubstr(run_a_.substr(0, kShortRunId)));
 
   args = {};
   args.experiment = "quickstart";
-  out = Run([&](std::ostream& o) { return RunsCommand(*store_, args, o); });
+  out = Run([&](std::ostream& o) { return RunsCommand(*reader_, args, o); });
   EXPECT_EQ(Lines(out).size(), 4u) << out;
   EXPECT_THAT(out, Not(HasSubstr("dubins")));
 
   args = {};
   args.limit = 1;
-  out = Run([&](std::ostream& o) { return RunsCommand(*store_, args, o); });
+  out = Run([&](std::ostream& o) { return RunsCommand(*reader_, args, o); });
   EXPECT_EQ(Lines(out).size(), 3u) << out;
   EXPECT_THAT(out, HasSubstr("dubins-run"));
 
   args = {};
   args.experiment = "dubins";
   args.status = "FAILED";
-  out = Run([&](std::ostream& o) { return RunsCommand(*store_, args, o); });
+  out = Run([&](std::ostream& o) { return RunsCommand(*reader_, args, o); });
   EXPECT_THAT(out, HasSubstr("no runs match"));
 
   std::ostringstream sink;
   args = {};
   args.experiment = "quikstart";
-  absl::Status s = RunsCommand(*store_, args, sink);
+  absl::Status s = RunsCommand(*reader_, args, sink);
   EXPECT_TRUE(absl::IsNotFound(s)) << s;
   EXPECT_THAT(s.message(), HasSubstr("quickstart"));  // lists the known experiments
   args = {};
   args.status = "DONE";
-  s = RunsCommand(*store_, args, sink);
+  s = RunsCommand(*reader_, args, sink);
   EXPECT_TRUE(absl::IsInvalidArgument(s)) << s;
   EXPECT_THAT(s.message(), HasSubstr("--status"));
 }
@@ -237,7 +239,7 @@ TEST_F(QueryCommandsTest, RunsFilters) {
 TEST_F(QueryCommandsTest, ShowPrintsRecordParamsMetricsEpisodesArtifacts) {
   ShowArgs args;
   args.run = run_a_;
-  const std::string out = Run([&](std::ostream& o) { return ShowCommand(*store_, args, o); });
+  const std::string out = Run([&](std::ostream& o) { return ShowCommand(*reader_, args, o); });
   EXPECT_THAT(LineStartingWith(out, "run "), HasSubstr(run_a_));
   EXPECT_THAT(LineStartingWith(out, "status "), HasSubstr("FINISHED"));
   EXPECT_THAT(LineStartingWith(out, "seed "), HasSubstr("7"));
@@ -267,7 +269,7 @@ TEST_F(QueryCommandsTest, MetricsCsvParsesBackToTheExactPoints) {
   MetricsArgs args;
   args.run = run_a_.substr(0, 8);
   args.csv = true;
-  const std::string out = Run([&](std::ostream& o) { return MetricsCommand(*store_, args, o); });
+  const std::string out = Run([&](std::ostream& o) { return MetricsCommand(*reader_, args, o); });
   const auto rows = ParseCsv(out);
   ASSERT_EQ(rows.size(), points_a_.size() + 1) << out;
   EXPECT_EQ(rows[0], (std::vector<std::string>{"key", "step", "timestamp_ms", "value"}));
@@ -286,7 +288,7 @@ TEST_F(QueryCommandsTest, MetricsCsvParsesBackToTheExactPoints) {
 
   // One key only.
   args.keys = {"train/return"};
-  const auto one = ParseCsv(Run([&](std::ostream& o) { return MetricsCommand(*store_, args, o); }));
+  const auto one = ParseCsv(Run([&](std::ostream& o) { return MetricsCommand(*reader_, args, o); }));
   ASSERT_EQ(one.size(), 4u);
   EXPECT_EQ(one[2][1], "20");
   EXPECT_EQ(std::strtod(one[2][3].c_str(), nullptr), -123.45678901234567);
@@ -295,7 +297,7 @@ TEST_F(QueryCommandsTest, MetricsCsvParsesBackToTheExactPoints) {
 TEST_F(QueryCommandsTest, MetricsTables) {
   MetricsArgs args;
   args.run = run_a_;
-  std::string out = Run([&](std::ostream& o) { return MetricsCommand(*store_, args, o); });
+  std::string out = Run([&](std::ostream& o) { return MetricsCommand(*reader_, args, o); });
   // Summary: count, first/last step, last, min, max.
   const std::string ret = LineStartingWith(out, "train/return ");
   EXPECT_THAT(ret, HasSubstr(" 3 "));
@@ -307,7 +309,7 @@ TEST_F(QueryCommandsTest, MetricsTables) {
 
   // Two keys: a row per step, a column per key, "-" where a key has no point.
   args.keys = {"eval/filtered/safety_rate", "train/return"};
-  out = Run([&](std::ostream& o) { return MetricsCommand(*store_, args, o); });
+  out = Run([&](std::ostream& o) { return MetricsCommand(*reader_, args, o); });
   EXPECT_EQ(Lines(out).size(), 2u + 5u) << out;  // steps 0, 10, 20, 30, 1000
   EXPECT_THAT(Lines(out)[0], HasSubstr("eval/filtered/safety_rate"));
   const std::string step1000 = LineStartingWith(out, "1000 ");
@@ -316,7 +318,7 @@ TEST_F(QueryCommandsTest, MetricsTables) {
 
   std::ostringstream sink;
   args.keys = {"train/retrun"};
-  const absl::Status s = MetricsCommand(*store_, args, sink);
+  const absl::Status s = MetricsCommand(*reader_, args, sink);
   EXPECT_TRUE(absl::IsNotFound(s)) << s;
   EXPECT_THAT(s.message(), HasSubstr("train/retrun"));
   EXPECT_THAT(s.message(), HasSubstr("train/return"));  // lists the keys
@@ -325,7 +327,7 @@ TEST_F(QueryCommandsTest, MetricsTables) {
 TEST_F(QueryCommandsTest, CompareShowsDifferingParamsAndEveryRunsValues) {
   CompareArgs args;
   args.runs = {run_a_, run_b_.substr(0, 6)};
-  const std::string out = Run([&](std::ostream& o) { return CompareCommand(*store_, args, o); });
+  const std::string out = Run([&](std::ostream& o) { return CompareCommand(*reader_, args, o); });
   EXPECT_THAT(Lines(out)[0], HasSubstr(run_a_.substr(0, kShortRunId)));
   EXPECT_THAT(Lines(out)[0], HasSubstr(run_b_.substr(0, kShortRunId)));
   const std::string lr = LineStartingWith(out, "algorithm.sac.learning_rate");
@@ -349,7 +351,7 @@ TEST_F(QueryCommandsTest, CompareShowsDifferingParamsAndEveryRunsValues) {
   EXPECT_THAT(out, HasSubstr("3 metric keys are not in every run"));
 
   args.keys = {"only_b"};
-  const std::string named = Run([&](std::ostream& o) { return CompareCommand(*store_, args, o); });
+  const std::string named = Run([&](std::ostream& o) { return CompareCommand(*reader_, args, o); });
   const std::string only_b = LineStartingWith(named, "only_b");
   EXPECT_THAT(only_b, HasSubstr("-"));
   EXPECT_THAT(only_b, HasSubstr("1"));
@@ -357,29 +359,29 @@ TEST_F(QueryCommandsTest, CompareShowsDifferingParamsAndEveryRunsValues) {
 
   std::ostringstream sink;
   args.keys = {"nowhere"};
-  EXPECT_TRUE(absl::IsNotFound(CompareCommand(*store_, args, sink)));
+  EXPECT_TRUE(absl::IsNotFound(CompareCommand(*reader_, args, sink)));
   args.runs = {run_a_};
-  EXPECT_TRUE(absl::IsInvalidArgument(CompareCommand(*store_, args, sink)));
+  EXPECT_TRUE(absl::IsInvalidArgument(CompareCommand(*reader_, args, sink)));
 }
 
 TEST_F(QueryCommandsTest, PrefixResolves) {
-  EXPECT_EQ(ResolveRunId(*store_, run_a_).value(), run_a_);
-  EXPECT_EQ(ResolveRunId(*store_, run_a_.substr(0, 6)).value(), run_a_);
+  EXPECT_EQ(ResolveRunId(*reader_, run_a_).value(), run_a_);
+  EXPECT_EQ(ResolveRunId(*reader_, run_a_.substr(0, 6)).value(), run_a_);
   std::string upper = run_b_.substr(0, 10);
   for (char& c : upper) c = static_cast<char>(std::toupper(c));
-  EXPECT_EQ(ResolveRunId(*store_, upper).value(), run_b_);
+  EXPECT_EQ(ResolveRunId(*reader_, upper).value(), run_b_);
   ShowArgs args;
   args.run = run_b_.substr(0, 7);
-  EXPECT_THAT(Run([&](std::ostream& o) { return ShowCommand(*store_, args, o); }),
+  EXPECT_THAT(Run([&](std::ostream& o) { return ShowCommand(*reader_, args, o); }),
               HasSubstr("lr-large"));
 }
 
 TEST_F(QueryCommandsTest, ShortUnknownAndAmbiguousPrefixesAreErrorsListingCandidates) {
-  absl::StatusOr<std::string> r = ResolveRunId(*store_, run_a_.substr(0, 5));
+  absl::StatusOr<std::string> r = ResolveRunId(*reader_, run_a_.substr(0, 5));
   EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << r.status();
   EXPECT_THAT(r.status().message(), HasSubstr("at least 6"));
 
-  r = ResolveRunId(*store_, "zzzzzzzz");
+  r = ResolveRunId(*reader_, "zzzzzzzz");
   EXPECT_TRUE(absl::IsNotFound(r.status())) << r.status();
   EXPECT_THAT(r.status().message(), HasSubstr("zzzzzzzz"));
   EXPECT_THAT(r.status().message(), HasSubstr(run_a_));  // the newest runs
@@ -387,6 +389,7 @@ TEST_F(QueryCommandsTest, ShortUnknownAndAmbiguousPrefixesAreErrorsListingCandid
 
   // Two runs whose ids share a 6-character prefix (written with SQL: ids are
   // random).
+  reader_.reset();
   store_.reset();
   {
     auto db = store::Database::Open(db_path_);
@@ -399,18 +402,19 @@ TEST_F(QueryCommandsTest, ShortUnknownAndAmbiguousPrefixesAreErrorsListingCandid
                     .ok());
   }
   store_ = OpenStoreForQuery(db_path_).value();
-  r = ResolveRunId(*store_, "abcdef");
+  reader_ = std::make_unique<services::StoreMetricsReader>(store_.get());
+  r = ResolveRunId(*reader_, "abcdef");
   EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << r.status();
   EXPECT_THAT(r.status().message(), HasSubstr("ambiguous"));
   EXPECT_THAT(r.status().message(), HasSubstr("abcdef00000000000000000000000001"));
   EXPECT_THAT(r.status().message(), HasSubstr("abcdef00000000000000000000000002"));
-  EXPECT_EQ(ResolveRunId(*store_, "abcdef00000000000000000000000002").value(),
+  EXPECT_EQ(ResolveRunId(*reader_, "abcdef00000000000000000000000002").value(),
             "abcdef00000000000000000000000002");
   // The commands report the same error.
   ShowArgs args;
   args.run = "abcdef";
   std::ostringstream sink;
-  EXPECT_TRUE(absl::IsInvalidArgument(ShowCommand(*store_, args, sink)));
+  EXPECT_TRUE(absl::IsInvalidArgument(ShowCommand(*reader_, args, sink)));
 }
 
 TEST_F(QueryCommandsTest, QueriesNeverWrite) {
@@ -418,10 +422,10 @@ TEST_F(QueryCommandsTest, QueriesNeverWrite) {
   EXPECT_EQ(store_->SetTags(run_a_, {{"x", "y"}}).code(), absl::StatusCode::kFailedPrecondition);
   const auto size_before = std::filesystem::file_size(db_path_);
   std::ostringstream sink;
-  ASSERT_TRUE(RunsCommand(*store_, {}, sink).ok());
-  ASSERT_TRUE(ShowCommand(*store_, {run_a_, 0}, sink).ok());
-  ASSERT_TRUE(MetricsCommand(*store_, {run_a_, {}, true}, sink).ok());
-  ASSERT_TRUE(CompareCommand(*store_, {{run_a_, run_b_}, {}}, sink).ok());
+  ASSERT_TRUE(RunsCommand(*reader_, {}, sink).ok());
+  ASSERT_TRUE(ShowCommand(*reader_, {run_a_, 0}, sink).ok());
+  ASSERT_TRUE(MetricsCommand(*reader_, {run_a_, {}, true}, sink).ok());
+  ASSERT_TRUE(CompareCommand(*reader_, {{run_a_, run_b_}, {}}, sink).ok());
   EXPECT_EQ(std::filesystem::file_size(db_path_), size_before);
 }
 
@@ -449,10 +453,11 @@ TEST(OpenStoreForQueryTest, EmptyStoreListsNoRuns) {
   ASSERT_TRUE(MetricsStore::Open(path).ok());
   auto opened = OpenStoreForQuery(path);
   ASSERT_TRUE(opened.ok()) << opened.status();
+  services::StoreMetricsReader reader(opened->get());
   std::ostringstream out;
-  ASSERT_TRUE(RunsCommand(**opened, {}, out).ok());
+  ASSERT_TRUE(RunsCommand(reader, {}, out).ok());
   EXPECT_THAT(out.str(), HasSubstr("no runs in"));
-  auto r = ResolveRunId(**opened, "abcdef");
+  auto r = ResolveRunId(reader, "abcdef");
   EXPECT_TRUE(absl::IsNotFound(r.status()));
   EXPECT_THAT(r.status().message(), HasSubstr("has no runs"));
 }
