@@ -11,3 +11,9 @@ cosafe_library(remote_cluster
   SOURCES remote_cluster.cc
   DEPS cosafe::run_config_proto cosafe::service_grpc cosafe::grpc_proto cosafe::core
        absl::status absl::statusor absl::synchronization)
+if(TARGET cosafe::metrics_reader AND TARGET cosafe::metrics_store_grpc)
+  cosafe_library(distributed_learner
+    SOURCES distributed_learner.cc
+    DEPS cosafe::remote_cluster cosafe::learner_service cosafe::metrics_store_grpc
+         cosafe::metrics_reader cosafe::core)
+endif()

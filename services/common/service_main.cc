@@ -28,7 +28,7 @@ int Fail(absl::string_view binary, const absl::Status& status) {
 
 }  // namespace
 
-void AddCommonFlags(CLI::App* app, CommonFlags* flags) {
+void AddCommonFlags(CLI::App* app, CommonFlags* flags, bool one_run_flags) {
   app->add_option("--transport", flags->transport,
                   "transport backend (registered: inproc; fastdds, cyclonedds when built)")
       ->capture_default_str();
@@ -38,12 +38,14 @@ void AddCommonFlags(CLI::App* app, CommonFlags* flags) {
   app->add_option("--domain", flags->domain, "DDS domain id (inproc: domain of the process)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  auto* run_id = app->add_option("--run-id", flags->run_id,
-                                 "the run this service serves (one-run mode)");
-  auto* listen = app->add_option("--listen", flags->listen,
-                                 "host mode: serve the gRPC control plane on HOST:PORT (e.g. "
-                                 "127.0.0.1:50061); runs are configured remotely");
-  run_id->excludes(listen);
+  if (one_run_flags) {
+    auto* run_id = app->add_option("--run-id", flags->run_id,
+                                   "the run this service serves (one-run mode)");
+    auto* listen = app->add_option("--listen", flags->listen,
+                                   "host mode: serve the gRPC control plane on HOST:PORT (e.g. "
+                                   "127.0.0.1:50061); runs are configured remotely");
+    run_id->excludes(listen);
+  }
   app->add_option("--log-level", flags->log_level,
                   "trace, debug, info, warn, error, critical or off")
       ->capture_default_str();

@@ -45,7 +45,9 @@ struct CommonFlags {
 
 // Adds --transport, --dds-profile, --domain, --run-id, --listen and
 // --log-level to `app` (--run-id and --listen exclude each other).
-void AddCommonFlags(CLI::App* app, CommonFlags* flags);
+// With one_run_flags = false only the transport and log flags are added
+// (the learner, which has its own --listen and no --run-id).
+void AddCommonFlags(CLI::App* app, CommonFlags* flags, bool one_run_flags = true);
 
 // What a binary's builder hands back.
 struct ServiceLaunch {

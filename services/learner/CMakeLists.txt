@@ -12,11 +12,11 @@ cosafe_library(learner_service
 find_package(CLI11 REQUIRED)
 add_executable(cosafe-learner main.cc)
 target_link_libraries(cosafe-learner PRIVATE cosafe::embedded cosafe::experiments_grpc
-  cosafe::experiment CLI11::CLI11)
+  cosafe::distributed_learner cosafe::service_common cosafe::experiment CLI11::CLI11)
 cosafe_warnings(cosafe-learner)
 
 # The Experiments API (cosafe.experiments.v1) over the learner.
 cosafe_library(experiments_grpc
   SOURCES experiments_grpc.cc
   DEPS cosafe::learner_service cosafe::grpc_proto cosafe::experiment cosafe::store
-       gRPC::grpc++ gRPC::grpc++_reflection)
+       cosafe::metrics_reader cosafe::service_grpc gRPC::grpc++ gRPC::grpc++_reflection)

@@ -58,10 +58,6 @@ void FillRunInfo(const store::RunRecord& r, pb::RunInfo* out) {
 
 }  // namespace
 
-grpc::Status ToGrpcStatus(const absl::Status& status) {
-  if (status.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), std::string(status.message()));
-}
 
 pb::RunProgress ToProto(const RunProgress& p) {
   pb::RunProgress out;
@@ -92,12 +88,12 @@ absl::Status ValidateExperimentsServerOptions(const ExperimentsServerOptions& o)
   return absl::OkStatus();
 }
 
-ExperimentsGrpcServer::ExperimentsGrpcServer(LearnerService* learner, store::MetricsStore* store,
+ExperimentsGrpcServer::ExperimentsGrpcServer(LearnerService* learner, MetricsReader* store,
                                              ExperimentsServerOptions options)
     : learner_(learner), store_(store), options_(std::move(options)) {}
 
 absl::StatusOr<std::unique_ptr<ExperimentsGrpcServer>> ExperimentsGrpcServer::Start(
-    LearnerService* learner, store::MetricsStore* store, ExperimentsServerOptions options) {
+    LearnerService* learner, MetricsReader* store, ExperimentsServerOptions options) {
   if (learner == nullptr || store == nullptr) {
     return absl::InvalidArgumentError("ExperimentsGrpcServer: learner and store are required");
   }

@@ -13,9 +13,10 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "grpcpp/grpcpp.h"
-#include "libs/store/metrics_store.h"
 #include "proto/cosafe/experiments/v1/experiments_service.grpc.pb.h"
+#include "services/common/grpc_server.h"
 #include "services/learner/learner_service.h"
+#include "services/metrics_store/metrics_reader.h"
 
 namespace cosafe::services {
 
@@ -28,10 +29,10 @@ absl::Status ValidateExperimentsServerOptions(const ExperimentsServerOptions& op
 
 class ExperimentsGrpcServer final : public ::cosafe::experiments::v1::Experiments::Service {
  public:
-  // `learner` and `store` (the learner's metrics store, for List and Get)
-  // must outlive the server.
+  // `learner` and `store` (a reader of the learner's metrics store, local
+  // or remote, for List and Get) must outlive the server.
   static absl::StatusOr<std::unique_ptr<ExperimentsGrpcServer>> Start(
-      LearnerService* learner, store::MetricsStore* store, ExperimentsServerOptions options);
+      LearnerService* learner, MetricsReader* store, ExperimentsServerOptions options);
   ~ExperimentsGrpcServer() override;
 
   int port() const { return port_; }
@@ -56,19 +57,17 @@ class ExperimentsGrpcServer final : public ::cosafe::experiments::v1::Experiment
                    ::cosafe::experiments::v1::RunInfo* response) override;
 
  private:
-  ExperimentsGrpcServer(LearnerService* learner, store::MetricsStore* store,
+  ExperimentsGrpcServer(LearnerService* learner, MetricsReader* store,
                         ExperimentsServerOptions options);
 
   LearnerService* learner_;
-  store::MetricsStore* store_;
+  MetricsReader* store_;
   ExperimentsServerOptions options_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   std::atomic<bool> shutting_down_{false};
 };
 
-// absl::Status -> grpc::Status (the codes coincide); only RPC handlers use it.
-grpc::Status ToGrpcStatus(const absl::Status& status);
 // The learner's progress as the wire message.
 ::cosafe::experiments::v1::RunProgress ToProto(const RunProgress& progress);
 

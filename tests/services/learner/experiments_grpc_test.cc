@@ -51,9 +51,10 @@ class ExperimentsGrpcTest : public ::testing::Test {
     ASSERT_TRUE(c.ok()) << c.status();
     cluster_ = std::move(*c);
     ASSERT_TRUE(cluster_->Start().ok());
+    reader_ = std::make_unique<StoreMetricsReader>(&cluster_->metrics().store());
     ExperimentsServerOptions so;
     so.watch_interval_ms = 50;
-    auto s = ExperimentsGrpcServer::Start(&cluster_->learner(), &cluster_->metrics().store(), so);
+    auto s = ExperimentsGrpcServer::Start(&cluster_->learner(), reader_.get(), so);
     ASSERT_TRUE(s.ok()) << s.status();
     server_ = std::move(*s);
     stub_ = pb::Experiments::NewStub(Loopback(server_->port()));
@@ -63,6 +64,7 @@ class ExperimentsGrpcTest : public ::testing::Test {
     cluster_->Stop();
   }
   std::unique_ptr<EmbeddedCluster> cluster_;
+  std::unique_ptr<StoreMetricsReader> reader_;
   std::unique_ptr<ExperimentsGrpcServer> server_;
   std::unique_ptr<pb::Experiments::Stub> stub_;
 };

@@ -1,0 +1,76 @@
+#include "services/cluster/distributed_learner.h"
+
+#include <chrono>
+#include <thread>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "libs/core/status.h"
+
+namespace cosafe::services {
+
+absl::Status ValidateDistributedLearnerOptions(const DistributedLearnerOptions& o) {
+  COSAFE_RETURN_IF_ERROR(ValidateRemoteClusterOptions(o.cluster));
+  if (o.metrics_store.empty()) {
+    return absl::InvalidArgumentError("DistributedLearnerOptions.metrics_store is required");
+  }
+  if (o.reachable_timeout_ms < 0) {
+    return absl::InvalidArgumentError("DistributedLearnerOptions.reachable_timeout_ms must be >= 0");
+  }
+  if (o.call_deadline_ms < 1) {
+    return absl::InvalidArgumentError("DistributedLearnerOptions.call_deadline_ms must be >= 1");
+  }
+  return ValidateLearnerOptions(o.learner);
+}
+
+absl::StatusOr<std::unique_ptr<DistributedLearner>> DistributedLearner::Create(
+    transport::Bus* bus, DistributedLearnerOptions options) {
+  if (bus == nullptr) return absl::InvalidArgumentError("DistributedLearner: bus is required");
+  COSAFE_RETURN_IF_ERROR(ValidateDistributedLearnerOptions(options));
+  std::unique_ptr<DistributedLearner> d(new DistributedLearner());
+  d->options_ = std::move(options);
+  COSAFE_ASSIGN_OR_RETURN(d->cluster_, RemoteClusterControl::Create(d->options_.cluster));
+  GrpcMetricsClientOptions client;
+  client.target = d->options_.metrics_store;
+  client.call_deadline_ms = d->options_.call_deadline_ms;
+  COSAFE_ASSIGN_OR_RETURN(d->metrics_, GrpcMetricsClient::Create(client));
+  COSAFE_ASSIGN_OR_RETURN(d->reader_, GrpcMetricsReader::Create(d->options_.metrics_store,
+                                                                d->options_.call_deadline_ms));
+  COSAFE_ASSIGN_OR_RETURN(d->learner_, LearnerService::Create(bus, d->cluster_.get(),
+                                                              d->metrics_.get(),
+                                                              d->options_.learner));
+  return d;
+}
+
+DistributedLearner::~DistributedLearner() { Stop(); }
+
+absl::Status DistributedLearner::Start() {
+  const auto until = std::chrono::steady_clock::now() +
+                     std::chrono::milliseconds(options_.reachable_timeout_ms);
+  // The metrics store: any answer but UNAVAILABLE / DEADLINE_EXCEEDED.
+  for (;;) {
+    const absl::StatusOr<std::vector<store::ExperimentRecord>> e = reader_->ListExperiments();
+    if (e.ok() || (!absl::IsUnavailable(e.status()) && !absl::IsDeadlineExceeded(e.status()))) {
+      break;
+    }
+    if (std::chrono::steady_clock::now() >= until) {
+      return absl::UnavailableError(absl::StrCat("metrics store at ", options_.metrics_store,
+                                                 " is not reachable: ", e.status().message()));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  const int64_t left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                           until - std::chrono::steady_clock::now())
+                           .count();
+  COSAFE_RETURN_IF_ERROR(cluster_->WaitUntilReachable(std::max<int64_t>(left, 1)));
+  return learner_->Start();
+}
+
+void DistributedLearner::Stop() {
+  if (stopped_) return;
+  stopped_ = true;
+  if (learner_) learner_->Stop();
+  if (metrics_) (void)metrics_->Flush();
+}
+
+}  // namespace cosafe::services
