@@ -98,6 +98,7 @@ absl::Status EnvSimService::Start() {
   vec_options.seed = options_.seed;
   COSAFE_ASSIGN_OR_RETURN(env_, sim::VecEnv::Create(options_.factory, vec_options));
   COSAFE_RETURN_IF_ERROR(core::Annotate(env_->Reset(&first_obs_), "env-sim: VecEnv::Reset"));
+  start_ns_.store(SteadyNowNs(), std::memory_order_release);
   worker_ = std::thread([this] { Run(); });
   return absl::OkStatus();
 }
@@ -141,7 +142,15 @@ EnvSimStats EnvSimService::stats() const {
   return s;
 }
 
+absl::Duration EnvSimService::RunningTime() const {
+  const int64_t start = start_ns_.load(std::memory_order_acquire);
+  if (start == 0) return absl::ZeroDuration();
+  const int64_t end = end_ns_.load(std::memory_order_acquire);
+  return absl::Nanoseconds((end != 0 ? end : SteadyNowNs()) - start);
+}
+
 void EnvSimService::Finish(absl::Status status) {
+  end_ns_.store(SteadyNowNs(), std::memory_order_release);
   if (!status.ok() && !absl::IsCancelled(status)) {
     COSAFE_LOG_ERROR("env-sim (run '{}', env_id {}) failed: {}", options_.run_id, options_.env_id,
                      status.ToString());

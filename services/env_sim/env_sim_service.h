@@ -118,6 +118,9 @@ class EnvSimService final : public Service {
   std::optional<absl::Status> Outcome() const;
 
   EnvSimStats stats() const;
+  // Wall-clock time the worker has run: from Start to its end (to now while
+  // it runs); zero before Start. The denominator of a steps-per-second rate.
+  absl::Duration RunningTime() const;
   const EnvSimOptions& options() const { return options_; }
   // The topics served, for logs.
   std::string Describe() const;
@@ -153,6 +156,8 @@ class EnvSimService final : public Service {
   std::atomic<uint64_t> retries_{0};
   std::atomic<uint64_t> resent_{0};
   std::atomic<uint64_t> step_{0};
+  std::atomic<int64_t> start_ns_{0};  // steady clock at Start; 0 before
+  std::atomic<int64_t> end_ns_{0};    // steady clock when the worker ended; 0 before
 };
 
 }  // namespace cosafe::services

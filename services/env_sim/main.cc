@@ -1,13 +1,20 @@
 // cosafe-env-sim: the env-sim service as a process (env_sim_service.h).
-// The environment comes from --experiment FILE.yaml (or --env NAME).
+// One-run mode (--run-id): the environment comes from --experiment
+// FILE.yaml (or --env NAME). Host mode (--listen HOST:PORT): starts idle and
+// serves cosafe.envsim.v1.EnvSim (env_sim_grpc.h); the learner configures
+// each (run_id, env_id) over gRPC.
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <string>
+#include <utility>
 
 #include "CLI/CLI.hpp"
 #include "libs/core/status.h"
+#include "services/common/grpc_server.h"
 #include "services/common/service_main.h"
 #include "services/common/spec_flags.h"
+#include "services/env_sim/env_sim_grpc.h"
 #include "services/env_sim/env_sim_service.h"
 
 int main(int argc, char** argv) {
@@ -29,6 +36,17 @@ int main(int argc, char** argv) {
   app.add_option("--max-transitions", max_transitions, "stop after this many env transitions (0: never)")
       ->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
+
+  if (!common.listen.empty()) {
+    return RunGrpcHostMain(
+        "cosafe-env-sim", common, common.listen,
+        [](cosafe::transport::Bus* bus,
+           const std::string& listen) -> absl::StatusOr<std::unique_ptr<GrpcHost>> {
+          COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<EnvSimGrpcHost> host,
+                                  EnvSimGrpcHost::Start(bus, listen));
+          return std::unique_ptr<GrpcHost>(std::move(host));
+        });
+  }
 
   return RunServiceMain("cosafe-env-sim", common, [&](cosafe::transport::Bus* bus)
                                                       -> absl::StatusOr<ServiceLaunch> {
