@@ -8,6 +8,8 @@
 #include "libs/experiment/algorithm_factory.h"
 #include "libs/experiment/q_filter_spec.h"
 #include "libs/experiment/spec_convert.h"
+#include "services/cluster/run_config_proto.h"
+#include "services/env_sim/env_sim_config.h"
 
 namespace cosafe::services {
 namespace {
@@ -138,19 +140,8 @@ absl::Status EmbeddedCluster::StartSafetyFilter(const SafetyFilterRunConfig& con
 }
 
 absl::Status EmbeddedCluster::StartEnvSim(const EnvSimRunConfig& config) {
-  EnvSimOptions o;
-  o.run_id = config.run_id;
-  o.env_id = config.env_id;
-  COSAFE_ASSIGN_OR_RETURN(o.factory, experiment::MakeEnvFactory(config.spec.environment()));
-  o.num_envs = config.spec.has_num_envs() ? config.spec.num_envs() : 1;
-  if (experiment::IsQFilterRecipeSpec(config.spec)) {
-    COSAFE_ASSIGN_OR_RETURN(const experiment::QFilterRecipeOptions recipe,
-                            experiment::ToQFilterRecipeOptions(config.spec, config.seed));
-    o.num_envs = recipe.num_envs;
-  }
-  if (config.num_envs > 0) o.num_envs = config.num_envs;
-  o.seed = config.seed;
-  o.max_transitions = config.max_transitions;
+  // The distributed env-sim's own conversion (the same EnvSimConfig).
+  COSAFE_ASSIGN_OR_RETURN(EnvSimOptions o, EnvSimOptionsFromConfig(ToEnvSimConfig(config)));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<EnvSimService> service,
                           EnvSimService::Create(bus_.get(), std::move(o)));
   absl::MutexLock lock(&mu_);
