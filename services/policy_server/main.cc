@@ -1,5 +1,8 @@
 // cosafe-policy-server: the policy-server service as a process
-// (policy_server_service.h). The algorithms come from --experiment FILE.yaml.
+// (policy_server_service.h). The algorithms come from --experiment FILE.yaml;
+// with --listen HOST:PORT the process starts idle instead and serves
+// cosafe.policy.v1.PolicyServer, whose Configure sets up each run
+// (policy_server_grpc.h); the per-run flags are then unused.
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -10,6 +13,10 @@
 #include "services/common/service_main.h"
 #include "services/common/spec_flags.h"
 #include "services/policy_server/policy_server_service.h"
+#ifdef COSAFE_HAVE_POLICY_SERVER_GRPC
+#include "services/common/grpc_server.h"
+#include "services/policy_server/policy_server_grpc.h"
+#endif
 
 int main(int argc, char** argv) {
   using namespace cosafe::services;  // NOLINT(build/namespaces): a thin main
@@ -42,6 +49,19 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+
+#ifdef COSAFE_HAVE_POLICY_SERVER_GRPC
+  if (!common.listen.empty()) {
+    return RunGrpcHostMain(
+        "cosafe-policy-server", common, common.listen,
+        [](cosafe::transport::Bus* bus,
+           const std::string& listen) -> absl::StatusOr<std::unique_ptr<GrpcHost>> {
+          COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<PolicyServerGrpcHost> host,
+                                  PolicyServerGrpcHost::Start(bus, listen));
+          return std::unique_ptr<GrpcHost>(std::move(host));
+        });
+  }
+#endif
 
   return RunServiceMain("cosafe-policy-server", common, [&](cosafe::transport::Bus* bus)
                                                             -> absl::StatusOr<ServiceLaunch> {

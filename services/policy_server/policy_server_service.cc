@@ -174,12 +174,13 @@ PolicyServerStats PolicyServerService::stats() const {
   s.skipped_no_policy = skipped_.load(std::memory_order_relaxed);
   s.act_errors = act_errors_.load(std::memory_order_relaxed);
   const PolicyLoaderStats l = loader_->stats();
-  s.swaps = l.swaps;
-  s.stale_updates = l.stale_updates;
-  s.failed_loads = l.failed_loads;
-  s.primary_version = loader_->version(options_.primary_policy);
+  const uint64_t late_stale = late_stale_.load(std::memory_order_relaxed);
+  s.swaps = l.swaps + checkpoint_swaps_.load(std::memory_order_relaxed);
+  s.stale_updates = l.stale_updates + late_stale;
+  s.failed_loads = l.failed_loads > late_stale ? l.failed_loads - late_stale : 0;
+  s.primary_version = version(options_.primary_policy);
   s.secondary_version =
-      options_.secondary_policy.empty() ? 0 : loader_->version(options_.secondary_policy);
+      options_.secondary_policy.empty() ? 0 : version(options_.secondary_policy);
   s.publish_retries = retries_.load(std::memory_order_relaxed);
   const LatencyPercentiles p = latency_.Percentiles();
   s.latency_p50_us = p.p50_us;
@@ -187,23 +188,135 @@ PolicyServerStats PolicyServerService::stats() const {
   return s;
 }
 
-absl::Status PolicyServerService::LoadPolicy(const transport::PolicyUpdate& update,
-                                             std::atomic<std::shared_ptr<PolicySlot>>* slot) {
-  COSAFE_ASSIGN_OR_RETURN(const nn::ckpt_pb::Checkpoint ckpt,
-                          nn::DecodeCheckpoint(BytesView(update.checkpoint)));
+std::atomic<std::shared_ptr<PolicyServerService::PolicySlot>>* PolicyServerService::SlotOf(
+    const std::string& policy) {
+  if (policy == options_.primary_policy) return &primary_;
+  if (!options_.secondary_policy.empty() && policy == options_.secondary_policy) return &secondary_;
+  return nullptr;
+}
+
+uint64_t PolicyServerService::version(const std::string& policy) const {
+  const std::atomic<std::shared_ptr<PolicySlot>>* slot =
+      policy == options_.primary_policy ? &primary_
+      : (!options_.secondary_policy.empty() && policy == options_.secondary_policy) ? &secondary_
+                                                                                     : nullptr;
+  if (slot == nullptr) return 0;
+  const std::shared_ptr<PolicySlot> current = slot->load(std::memory_order_acquire);
+  return current != nullptr ? current->version : 0;
+}
+
+absl::StatusOr<std::shared_ptr<PolicyServerService::PolicySlot>> PolicyServerService::BuildSlot(
+    const std::string& policy, std::shared_ptr<const nn::ckpt_pb::Checkpoint> ckpt) {
   auto next = std::make_shared<PolicySlot>();
-  COSAFE_ASSIGN_OR_RETURN(next->algorithm, options_.factory(update.policy));
+  COSAFE_ASSIGN_OR_RETURN(next->algorithm, options_.factory(policy));
   if (next->algorithm == nullptr) {
-    return absl::InternalError(absl::StrCat("factory returned no algorithm for '", update.policy, "'"));
+    return absl::InternalError(absl::StrCat("factory returned no algorithm for '", policy, "'"));
   }
-  COSAFE_RETURN_IF_ERROR(next->algorithm->LoadCheckpoint(ckpt));
-  next->version = update.version;
+  const absl::Status loaded = next->algorithm->LoadCheckpoint(*ckpt);
+  if (!loaded.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("checkpoint does not fit policy '", policy,
+                                                   "': ", loaded.message()));
+  }
+  next->checkpoint = std::move(ckpt);
+  return next;
+}
+
+absl::Status PolicyServerService::SwapIn(std::atomic<std::shared_ptr<PolicySlot>>* slot,
+                                         std::shared_ptr<PolicySlot> next) {
+  const std::shared_ptr<PolicySlot> current = slot->load(std::memory_order_acquire);
+  if (current != nullptr && next->version <= current->version) {
+    return absl::FailedPreconditionError(absl::StrCat("version ", next->version,
+                                                      " is not newer than the loaded version ",
+                                                      current->version));
+  }
   slot->store(std::move(next), std::memory_order_release);
   if (slot == &primary_) {
     { std::lock_guard<std::mutex> lock(first_mu_); }
     first_cv_.notify_all();
   }
   return absl::OkStatus();
+}
+
+absl::Status PolicyServerService::LoadPolicy(const transport::PolicyUpdate& update,
+                                             std::atomic<std::shared_ptr<PolicySlot>>* slot) {
+  COSAFE_ASSIGN_OR_RETURN(nn::ckpt_pb::Checkpoint ckpt,
+                          nn::DecodeCheckpoint(BytesView(update.checkpoint)));
+  COSAFE_ASSIGN_OR_RETURN(
+      std::shared_ptr<PolicySlot> next,
+      BuildSlot(update.policy, std::make_shared<const nn::ckpt_pb::Checkpoint>(std::move(ckpt))));
+  next->version = update.version;
+  std::lock_guard<std::mutex> lock(load_mu_);
+  const absl::Status swapped = SwapIn(slot, std::move(next));
+  if (!swapped.ok()) late_stale_.fetch_add(1, std::memory_order_relaxed);
+  return swapped;
+}
+
+absl::StatusOr<uint64_t> PolicyServerService::LoadCheckpoint(const std::string& policy,
+                                                             absl::string_view bytes,
+                                                             uint64_t version) {
+  std::atomic<std::shared_ptr<PolicySlot>>* slot = SlotOf(policy);
+  if (slot == nullptr) {
+    const std::string secondary =
+        options_.secondary_policy.empty()
+            ? std::string()
+            : absl::StrCat(" and '", options_.secondary_policy, "'");
+    return absl::NotFoundError(absl::StrCat("run '", options_.run_id, "' has no policy '", policy,
+                                            "' (it serves '", options_.primary_policy, "'",
+                                            secondary, ")"));
+  }
+  absl::StatusOr<nn::ckpt_pb::Checkpoint> ckpt = nn::DecodeCheckpoint(bytes);
+  if (!ckpt.ok()) {
+    return absl::DataLossError(absl::StrCat("checkpoint of policy '", policy,
+                                            "' is corrupt: ", ckpt.status().message()));
+  }
+  COSAFE_ASSIGN_OR_RETURN(
+      std::shared_ptr<PolicySlot> next,
+      BuildSlot(policy, std::make_shared<const nn::ckpt_pb::Checkpoint>(*std::move(ckpt))));
+  std::lock_guard<std::mutex> lock(load_mu_);
+  const std::shared_ptr<PolicySlot> current = slot->load(std::memory_order_acquire);
+  const uint64_t now = current != nullptr ? current->version : 0;
+  next->version = version == 0 ? now + 1 : version;
+  const absl::Status swapped = SwapIn(slot, std::move(next));
+  if (!swapped.ok()) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("policy '", policy, "': ", swapped.message()));
+  }
+  checkpoint_swaps_.fetch_add(1, std::memory_order_relaxed);
+  return version == 0 ? now + 1 : version;
+}
+
+absl::StatusOr<PolicyServerService::InferResult> PolicyServerService::Infer(
+    const std::string& policy, const Eigen::MatrixXd& observations, bool deterministic) {
+  const std::string name = policy.empty() ? options_.primary_policy : policy;
+  std::atomic<std::shared_ptr<PolicySlot>>* slot = SlotOf(name);
+  if (slot == nullptr) {
+    return absl::NotFoundError(
+        absl::StrCat("run '", options_.run_id, "' has no policy '", name, "'"));
+  }
+  const std::shared_ptr<PolicySlot> current = slot->load(std::memory_order_acquire);
+  if (current == nullptr) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("policy '", name, "' of run '", options_.run_id, "' has no weights yet"));
+  }
+  std::lock_guard<std::mutex> lock(infer_mu_);
+  InferCopy& copy = infer_copies_[name];
+  if (copy.algorithm == nullptr || copy.version != current->version) {
+    COSAFE_ASSIGN_OR_RETURN(std::shared_ptr<PolicySlot> fresh,
+                            BuildSlot(name, current->checkpoint));
+    copy.algorithm = std::move(fresh->algorithm);
+    copy.version = current->version;
+  }
+  InferResult result;
+  result.version = copy.version;
+  COSAFE_RETURN_IF_ERROR(copy.algorithm->Act(observations, deterministic, &result.actions));
+  if (result.actions.rows() != options_.action_space.dim() ||
+      result.actions.cols() != observations.cols()) {
+    return absl::InternalError(absl::StrCat("Act returned ", result.actions.rows(), "x",
+                                            result.actions.cols(), ", expected ",
+                                            options_.action_space.dim(), "x", observations.cols()));
+  }
+  ClipColumnsToBox(options_.action_space, &result.actions);
+  return result;
 }
 
 void PolicyServerService::Run() {

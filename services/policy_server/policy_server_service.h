@@ -36,12 +36,21 @@
 // warm-up batch answered before any weights arrived).
 // Latency (stats): from taking the observation to publishing the answer,
 // over the last 1024 batches.
+// Control plane (the gRPC host, policy_server_grpc.h): LoadCheckpoint swaps
+// a policy's weights exactly like a PolicyUpdate (same factory, same atomic
+// store); PolicyUpdates and LoadCheckpoint calls are serialised, and each
+// must carry a version newer than the slot's current one (an older
+// PolicyUpdate after a LoadCheckpoint counts as stale). Infer acts on a
+// private copy of the current weights (rebuilt from the slot's checkpoint
+// when the version changes), so it never shares an algorithm with the
+// worker thread and is not counted as an answered batch.
 #pragma once
 
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -51,7 +60,9 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "absl/time/time.h"
+#include "libs/nn/checkpoint.h"
 #include "libs/core/random.h"
 #include "libs/rl/algorithm.h"
 #include "libs/sim/space.h"
@@ -98,8 +109,8 @@ struct PolicyServerStats {
   uint64_t secondary_columns = 0;   // instance actions computed by the secondary policy
   uint64_t skipped_no_policy = 0;   // batches skipped: no primary weights within policy_wait
   uint64_t act_errors = 0;          // batches skipped: Act failed or returned a wrong shape
-  uint64_t swaps = 0;               // weights swapped in (both policies)
-  uint64_t stale_updates = 0;       // PolicyUpdates not newer than the loaded version
+  uint64_t swaps = 0;               // weights swapped in (both policies; PolicyUpdate and LoadCheckpoint)
+  uint64_t stale_updates = 0;       // PolicyUpdates not newer than the loaded version (ignored)
   uint64_t failed_loads = 0;        // PolicyUpdates that did not parse or load
   uint64_t primary_version = 0;     // loaded version of the primary policy (0 = none)
   uint64_t secondary_version = 0;   // loaded version of the secondary policy (0 = none)
@@ -120,6 +131,30 @@ class PolicyServerService final : public Service {
 
   PolicyServerStats stats() const;
   const PolicyServerOptions& options() const { return options_; }
+
+  // The loaded version of `policy` (0 = no weights yet, also for a policy
+  // the server does not hold). Thread-safe.
+  uint64_t version(const std::string& policy) const;
+
+  // Swaps `policy`'s weights for the framed checkpoint `bytes` (as a
+  // PolicyUpdate of that version would). version 0 = current + 1. NotFound
+  // for a policy that is neither primary nor secondary; DataLoss for a
+  // corrupt frame; InvalidArgument when the networks do not fit the
+  // policy; FailedPrecondition when `version` is not newer than the
+  // current one. Returns the version now loaded. Thread-safe.
+  absl::StatusOr<uint64_t> LoadCheckpoint(const std::string& policy, absl::string_view bytes,
+                                          uint64_t version);
+
+  struct InferResult {
+    Eigen::MatrixXd actions;  // act_dim x B, box actions clipped to action_space
+    uint64_t version = 0;     // version of the weights used
+  };
+  // Actions of `policy` ("" = the primary) for `observations` (obs_dim x
+  // B, finite; the caller checks sizes). NotFound for an unknown policy,
+  // FailedPrecondition before the policy's first weights. Not counted in
+  // stats. Thread-safe (calls are serialised among themselves).
+  absl::StatusOr<InferResult> Infer(const std::string& policy, const Eigen::MatrixXd& observations,
+                                    bool deterministic);
   std::string Describe() const;
 
  private:
@@ -127,6 +162,7 @@ class PolicyServerService final : public Service {
   struct PolicySlot {
     std::unique_ptr<rl::Algorithm> algorithm;
     uint64_t version = 0;
+    std::shared_ptr<const nn::ckpt_pb::Checkpoint> checkpoint;  // what `algorithm` loaded
   };
   // Per env_id bookkeeping of the behaviour mix.
   struct EnvState {
@@ -138,6 +174,14 @@ class PolicyServerService final : public Service {
   explicit PolicyServerService(PolicyServerOptions options);
   absl::Status LoadPolicy(const transport::PolicyUpdate& update,
                           std::atomic<std::shared_ptr<PolicySlot>>* slot);
+  // The slot of `policy`, or null when the server does not hold it.
+  std::atomic<std::shared_ptr<PolicySlot>>* SlotOf(const std::string& policy);
+  // Builds a fresh algorithm of `policy` holding `ckpt`'s weights.
+  absl::StatusOr<std::shared_ptr<PolicySlot>> BuildSlot(
+      const std::string& policy, std::shared_ptr<const nn::ckpt_pb::Checkpoint> ckpt);
+  // Stores `next` into `slot` when next->version is newer (load_mu_ held).
+  absl::Status SwapIn(std::atomic<std::shared_ptr<PolicySlot>>* slot,
+                      std::shared_ptr<PolicySlot> next);
   void Run();
   // Answers one batch; an error is fatal only when Cancelled (stopping).
   absl::Status Answer(const transport::ObservationBatch& obs);
@@ -153,6 +197,13 @@ class PolicyServerService final : public Service {
   std::atomic<std::shared_ptr<PolicySlot>> secondary_;
   std::mutex first_mu_;               // only for the first-weights wait
   std::condition_variable first_cv_;
+  std::mutex load_mu_;                // serialises the version check + store of every swap
+  std::mutex infer_mu_;               // Infer calls and their private algorithms
+  struct InferCopy {
+    std::unique_ptr<rl::Algorithm> algorithm;
+    uint64_t version = 0;
+  };
+  std::map<std::string, InferCopy> infer_copies_;  // guarded by infer_mu_
 
   // Worker-thread state.
   core::RandomStream random_stream_;
@@ -172,6 +223,8 @@ class PolicyServerService final : public Service {
   std::atomic<uint64_t> skipped_{0};
   std::atomic<uint64_t> act_errors_{0};
   std::atomic<uint64_t> retries_{0};
+  std::atomic<uint64_t> checkpoint_swaps_{0};  // LoadCheckpoint calls that swapped
+  std::atomic<uint64_t> late_stale_{0};        // PolicyUpdates older than a LoadCheckpoint
   LatencyRing<1024> latency_;
 };
 
