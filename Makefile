@@ -40,3 +40,11 @@ demo: build
 
 clean:
 	@rm -rf build
+
+# The distributed loop's step latency next to ddsperf, both DDS vendors,
+# in a loopback-only network namespace (docs/BENCHMARKS.md).
+.PHONY: bench-loop
+bench-loop: build
+	@for t in fastdds cyclonedds; do \
+	  tools/netns-run $(BUILD)/bench/loop/cosafe-loop-bench --transport $$t $(LOOP_BENCH_ARGS) || exit 1; \
+	done

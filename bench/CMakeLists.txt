@@ -26,3 +26,4 @@ if(TARGET cosafe::policy_server_service AND TARGET cosafe::safety_filter_service
     cosafe::safety_filter_service cosafe::experiment)
   target_compile_definitions(cosafe-bench PRIVATE COSAFE_BENCH_SERVICES=1)
 endif()
+add_subdirectory(loop)
