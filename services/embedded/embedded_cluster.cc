@@ -10,13 +10,12 @@
 #include "libs/experiment/spec_convert.h"
 #include "services/cluster/run_config_proto.h"
 #include "services/env_sim/env_sim_config.h"
+#include "services/policy_server/policy_server_config.h"
 
 namespace cosafe::services {
 namespace {
 
 namespace v1 = ::cosafe::experiment::v1;
-
-constexpr uint64_t kPolicyServerStream = 21;
 
 absl::StatusOr<sim::Space> ActionSpaceOf(const v1::ExperimentSpec& spec) {
   COSAFE_ASSIGN_OR_RETURN(const sim::EnvFactory factory,
@@ -71,22 +70,9 @@ void EmbeddedCluster::Stop() {
 }
 
 absl::Status EmbeddedCluster::StartPolicyServer(const PolicyRunConfig& config) {
-  PolicyServerOptions o;
-  o.run_id = config.run_id;
-  if (experiment::IsQFilterRecipeSpec(config.spec)) {
-    COSAFE_ASSIGN_OR_RETURN(const experiment::QFilterRecipeOptions recipe,
-                            experiment::ToQFilterRecipeOptions(config.spec, config.seed));
-    o.factory = experiment::MakeQFilterPolicyFactory(recipe);
-  } else {
-    o.factory = experiment::MakeTaskPolicyFactory(config.spec, config.seed);
-  }
-  o.primary_policy = config.primary_policy;
-  o.secondary_policy = config.secondary_policy;
-  o.secondary_episode_probability = config.secondary_episode_probability;
-  o.deterministic = config.deterministic;
-  o.random_steps = config.random_steps;
-  COSAFE_ASSIGN_OR_RETURN(o.action_space, ActionSpaceOf(config.spec));
-  o.seed = core::DeriveSeed(config.seed, kPolicyServerStream);
+  // The distributed policy server's own conversion (the same PolicyServerConfig).
+  COSAFE_ASSIGN_OR_RETURN(PolicyServerOptions o,
+                          PolicyServerOptionsFromConfig(ToPolicyServerConfig(config)));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<PolicyServerService> service,
                           PolicyServerService::Create(bus_.get(), std::move(o)));
   absl::MutexLock lock(&mu_);
