@@ -24,6 +24,10 @@ namespace cosafe::services {
   out.set_mode(config.mode);
   *out.mutable_environment() = config.spec.environment();
   out.set_eps2(config.eps2);
+  if (config.mode == ::cosafe::experiment::v1::SAFETY_MODE_Q_FILTER) {
+    // The pipeline's Q_safe is the recipe's SAC safety critic.
+    out.set_critic_kind(::cosafe::experiment::v1::SAFETY_AGENT_KIND_SAC);
+  }
   *out.mutable_spec() = config.spec;
   out.set_seed(config.seed);
   return out;

@@ -1,6 +1,9 @@
 // cosafe-safety-filter: the safety-filter service as a process
 // (safety_filter_service.h). Mode, eps2 and the critic come from
-// --experiment FILE.yaml; --mode and --eps2 override them.
+// --experiment FILE.yaml; --mode and --eps2 override them. With --listen
+// HOST:PORT it starts idle and serves the SafetyFilter gRPC control plane
+// instead (safety_filter_grpc.h): runs are configured remotely.
+#include <cstdio>
 #include <memory>
 #include <optional>
 #include <string>
@@ -11,6 +14,10 @@
 #include "services/common/service_main.h"
 #include "services/common/spec_flags.h"
 #include "services/safety_filter/safety_filter_service.h"
+#ifdef COSAFE_HAVE_SAFETY_FILTER_GRPC
+#include "services/common/grpc_server.h"
+#include "services/safety_filter/safety_filter_grpc.h"
+#endif
 
 namespace {
 
@@ -44,6 +51,22 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--seed", seed, "run seed (default: the first run seed)");
   CLI11_PARSE(app, argc, argv);
+
+  if (!common.listen.empty()) {
+#ifdef COSAFE_HAVE_SAFETY_FILTER_GRPC
+    return RunGrpcHostMain(
+        "cosafe-safety-filter", common, common.listen,
+        [](cosafe::transport::Bus* bus,
+           const std::string& listen) -> absl::StatusOr<std::unique_ptr<GrpcHost>> {
+          COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SafetyFilterGrpcHost> host,
+                                  SafetyFilterGrpcHost::Start(bus, listen));
+          return std::unique_ptr<GrpcHost>(std::move(host));
+        });
+#else
+    std::fprintf(stderr, "cosafe-safety-filter: built without gRPC, --listen is unavailable\n");
+    return 1;
+#endif
+  }
 
   return RunServiceMain("cosafe-safety-filter", common, [&](cosafe::transport::Bus* bus)
                                                             -> absl::StatusOr<ServiceLaunch> {

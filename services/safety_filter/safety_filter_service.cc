@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
+#include <map>
 #include <span>
 #include <utility>
 
@@ -96,6 +98,14 @@ absl::Status ValidateSafetyFilterOptions(const SafetyFilterOptions& o) {
       }
     }
   }
+  if (o.observation_dim < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "SafetyFilterOptions.observation_dim must be >= 0, got ", o.observation_dim));
+  }
+  if (!o.initial_critic.empty() && o.mode != SafetyFilterMode::kQFilter) {
+    return absl::InvalidArgumentError(
+        "SafetyFilterOptions.initial_critic is only valid in mode q_filter");
+  }
   if (o.mode == SafetyFilterMode::kQFilter) {
     if (!o.critic_factory) {
       return absl::InvalidArgumentError(
@@ -165,13 +175,13 @@ SafetyFilterService::SafetyFilterService(SafetyFilterOptions options)
 absl::Status SafetyFilterService::Init(transport::Bus* bus) {
   const SafetyFilterOptions& o = options_;
   const int act_dim = o.action_space.dim();
-  x_.resize(0);
-  u_.resize(act_dim);
-  out_.resize(act_dim);
+  scratch_.u.resize(act_dim);
+  scratch_.out.resize(act_dim);
   window_.assign(static_cast<size_t>(o.observation_window), nullptr);
   if (o.mode == SafetyFilterMode::kCbfQp) {
     COSAFE_ASSIGN_OR_RETURN(safety::CbfQpFilter qp, safety::CbfQpFilter::Create(o.cbf_qp));
-    cbf_ = std::make_unique<safety::CbfQpFilter>(std::move(qp));
+    cbf_ = std::make_unique<safety::CbfQpFilter>(qp);
+    scratch_.cbf = cbf_.get();
     COSAFE_ASSIGN_OR_RETURN(auto world, sim::MultiAgentWorld::Create(o.world));
     frame_dim_ = world->frame_dim();
     num_observed_ = world->num_observed();
@@ -179,9 +189,23 @@ absl::Status SafetyFilterService::Init(transport::Bus* bus) {
     newest_frame_offset_ = world_obs_dim_ - frame_dim_;
     ego_model_.d_s = std::isnan(o.ego_safety_distance) ? o.world.d_s_max : o.ego_safety_distance;
     ego_model_.a_max = o.world.a_max;
-    others_.resize(static_cast<size_t>(std::max(num_observed_, 1)));
+    scratch_.others.resize(static_cast<size_t>(std::max(num_observed_, 1)));
+    absl::MutexLock lock(&filter_one_mu_);
+    one_scratch_.others.resize(scratch_.others.size());
+    one_cbf_ = std::make_unique<safety::CbfQpFilter>(std::move(qp));
+    one_scratch_.cbf = one_cbf_.get();
   }
   if (o.mode == SafetyFilterMode::kQFilter) {
+    if (!o.initial_critic.empty()) {
+      transport::PolicyUpdate initial;
+      initial.run_id = o.run_id;
+      initial.policy = o.critic_policy;
+      initial.version = 1;
+      initial.format = kCheckpointFormat;
+      initial.checkpoint = o.initial_critic;
+      COSAFE_RETURN_IF_ERROR(
+          core::Annotate(LoadCritic(initial), "SafetyFilterOptions.initial_critic"));
+    }
     std::map<std::string, PolicyLoader::Handler> handlers;
     handlers[o.critic_policy] = [this](const transport::PolicyUpdate& u) { return LoadCritic(u); };
     COSAFE_ASSIGN_OR_RETURN(loader_, PolicyLoader::Create(bus, o.policy_update_topic, o.run_id,
@@ -231,12 +255,68 @@ void SafetyFilterService::Stop() {
   if (loader_ != nullptr) loader_->Stop();
 }
 
-absl::Status SafetyFilterService::SetEps2(double eps2) {
+absl::StatusOr<double> SafetyFilterService::SetEps2(double eps2) {
   if (!std::isfinite(eps2)) {
     return absl::InvalidArgumentError(absl::StrCat("eps2 must be finite, got ", eps2));
   }
-  eps2_.store(eps2, std::memory_order_relaxed);
-  return absl::OkStatus();
+  return eps2_.exchange(eps2, std::memory_order_relaxed);
+}
+
+std::optional<CriticSource> SafetyFilterService::current_critic() const {
+  const std::shared_ptr<CriticSlot> slot = critic_.load(std::memory_order_acquire);
+  if (slot == nullptr) return std::nullopt;
+  return CriticSource{slot->version, slot->update};
+}
+
+uint64_t SafetyFilterService::critic_version() const {
+  const std::shared_ptr<CriticSlot> slot = critic_.load(std::memory_order_acquire);
+  return slot == nullptr ? 0 : slot->version;
+}
+
+absl::StatusOr<FilterOneResult> SafetyFilterService::FilterOne(const Eigen::VectorXd& state,
+                                                               const Eigen::VectorXd& nominal) {
+  const SafetyFilterOptions& o = options_;
+  const int want_state = o.mode == SafetyFilterMode::kCbfQp ? world_obs_dim_ : o.observation_dim;
+  if (want_state > 0 && state.size() != want_state) {
+    return absl::InvalidArgumentError(absl::StrCat("FilterRequest.state has ", state.size(),
+                                                   " values, the observation ", want_state));
+  }
+  for (Eigen::Index i = 0; i < state.size(); ++i) {
+    if (!std::isfinite(state[i])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("FilterRequest.state[", i, "] is not finite (", state[i], ")"));
+    }
+  }
+  if (nominal.size() != o.action_space.dim()) {
+    return absl::InvalidArgumentError(absl::StrCat("FilterRequest.nominal_action has ",
+                                                   nominal.size(), " values, the action space ",
+                                                   o.action_space.dim()));
+  }
+  FilterOneResult r;
+  r.nominal_nonfinite = !nominal.allFinite();
+  absl::MutexLock lock(&filter_one_mu_);
+  if (o.mode == SafetyFilterMode::kQFilter) {
+    const std::shared_ptr<CriticSlot> slot = critic_.load(std::memory_order_acquire);
+    if (slot == nullptr) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "run '", o.run_id, "' has no critic yet (no PolicyUpdate of policy '", o.critic_policy,
+          "' loaded)"));
+    }
+    if (one_critic_ == nullptr || one_version_ != slot->version) {
+      COSAFE_ASSIGN_OR_RETURN(one_critic_, o.critic_factory(*slot->update));
+      if (one_critic_ == nullptr) return absl::InternalError("critic_factory returned no critic");
+      one_version_ = slot->version;
+    }
+    r.critic_version = one_version_;
+  }
+  one_scratch_.x = state;
+  one_scratch_.u = nominal;
+  const double eps2 = eps2_.load(std::memory_order_relaxed);
+  r.intervened = FilterInPlace(one_critic_.get(), eps2, &one_scratch_, &r.q_nominal);
+  r.action = one_scratch_.u;
+  decisions_.fetch_add(1, std::memory_order_relaxed);
+  if (r.intervened) interventions_.fetch_add(1, std::memory_order_relaxed);
+  return r;
 }
 
 SafetyFilterStats SafetyFilterService::stats() const {
@@ -248,9 +328,9 @@ SafetyFilterStats SafetyFilterService::stats() const {
   s.unfiltered_no_critic = no_critic_.load(std::memory_order_relaxed);
   s.unmatched_nominal = unmatched_.load(std::memory_order_relaxed);
   s.rejected_nominal = rejected_.load(std::memory_order_relaxed);
+  s.critic_version = critic_version();
   if (loader_ != nullptr) {
     const PolicyLoaderStats l = loader_->stats();
-    s.critic_version = loader_->version(options_.critic_policy);
     s.swaps = l.swaps;
     s.stale_updates = l.stale_updates;
     s.failed_loads = l.failed_loads;
@@ -267,6 +347,7 @@ absl::Status SafetyFilterService::LoadCritic(const transport::PolicyUpdate& upda
   COSAFE_ASSIGN_OR_RETURN(next->critic, options_.critic_factory(update));
   if (next->critic == nullptr) return absl::InternalError("critic_factory returned no critic");
   next->version = update.version;
+  next->update = std::make_shared<const transport::PolicyUpdate>(update);
   critic_.store(std::move(next), std::memory_order_release);
   return absl::OkStatus();
 }
@@ -328,9 +409,11 @@ bool SafetyFilterService::IsValidAction(const Eigen::VectorXd& u) const {
   return sim::ValidateAction(options_.action_space, u).ok();
 }
 
-bool SafetyFilterService::FilterCbfQp(const Eigen::VectorXd& obs, Eigen::VectorXd* u,
-                                      bool nominal_finite) {
+bool SafetyFilterService::FilterCbfQp(Scratch* sc, bool nominal_finite) {
   const SafetyFilterOptions& o = options_;
+  const Eigen::VectorXd& obs = sc->x;
+  Eigen::VectorXd* u = &sc->u;
+  std::vector<safety::AgentState2D>& others = sc->others;
   const double field = o.world.field_size;
   const double v_max = o.world.obs_v_max;
   const double* f = obs.data() + newest_frame_offset_;
@@ -345,13 +428,12 @@ bool SafetyFilterService::FilterCbfQp(const Eigen::VectorXd& obs, Eigen::VectorX
   size_t k = 0;
   for (int s = 0; s < num_observed_; ++s) {
     const double* slot = f + sim::MultiAgentWorld::kEgoFeatures + s * sim::MultiAgentWorld::kNeighbourFeatures;
-    if (slot[sim::MultiAgentWorld::kNeighbourFeatures - 1] > 0.5) others_[k++] = state(slot);
+    if (slot[sim::MultiAgentWorld::kNeighbourFeatures - 1] > 0.5) others[k++] = state(slot);
   }
   const Eigen::Vector2d a_nom =
       nominal_finite ? Eigen::Vector2d((*u)[0], (*u)[1]) : Eigen::Vector2d::Zero();
-  const safety::Qp2Solution sol =
-      cbf_->Filter(ego, ego_model_, alpha, std::span<const safety::AgentState2D>(others_.data(), k),
-                   a_nom);
+  const safety::Qp2Solution sol = sc->cbf->Filter(
+      ego, ego_model_, alpha, std::span<const safety::AgentState2D>(others.data(), k), a_nom);
   const bool changed = (sol.a - a_nom).cwiseAbs().maxCoeff() > kUnchangedTolerance;
   (*u)[0] = sol.a[0];
   (*u)[1] = sol.a[1];
@@ -362,11 +444,22 @@ bool SafetyFilterService::FilterColumn(const transport::NominalActionBatch& nomi
                                        const transport::ObservationBatch* obs, int i,
                                        safety::SafetyCritic* critic, double eps2,
                                        transport::ActionBatch* out) {
+  scratch_.u = nominal.action.col(i);
+  if (obs != nullptr) scratch_.x = obs->obs.col(i);
+  double q_nominal = 0.0;
+  const bool intervened = FilterInPlace(critic, eps2, &scratch_, &q_nominal);
+  out->action.col(i) = scratch_.u;
+  return intervened;
+}
+
+bool SafetyFilterService::FilterInPlace(safety::SafetyCritic* critic, double eps2, Scratch* s,
+                                        double* q_nominal) {
   const sim::Space& space = options_.action_space;
-  u_ = nominal.action.col(i);
-  const bool finite = u_.allFinite();
+  Eigen::VectorXd& u = s->u;
+  const bool finite = u.allFinite();
   bool intervened = false;
   bool replaced = !finite;
+  *q_nominal = std::numeric_limits<double>::quiet_NaN();
   switch (options_.mode) {
     case SafetyFilterMode::kNone:
       break;
@@ -374,36 +467,34 @@ bool SafetyFilterService::FilterColumn(const transport::NominalActionBatch& nomi
       if (critic == nullptr) {
         no_critic_.fetch_add(1, std::memory_order_relaxed);
       } else {
-        x_ = obs->obs.col(i);
         safety::QSafetyFilter filter(critic, eps2);
-        const safety::FilterResult r = filter.Filter(x_, u_, &out_);
-        u_ = out_;
+        const safety::FilterResult r = filter.Filter(s->x, u, &s->out);
+        u = s->out;
         intervened = r.intervened;
+        *q_nominal = r.q_task;
         replaced = false;  // pi_safe(x) took its place (counted below when !finite)
       }
       break;
     case SafetyFilterMode::kCbfQp:
-      x_ = obs->obs.col(i);
-      intervened = FilterCbfQp(x_, &u_, finite);
+      intervened = FilterCbfQp(s, finite);
       replaced = false;
       break;
   }
-  if (replaced) u_ = options_.fallback_action;
+  if (replaced) u = options_.fallback_action;
   if (!space.is_discrete()) {
-    for (Eigen::Index r = 0; r < u_.size(); ++r) {
-      if (std::isfinite(u_[r])) u_[r] = std::clamp(u_[r], space.low[r], space.high[r]);
+    for (Eigen::Index r = 0; r < u.size(); ++r) {
+      if (std::isfinite(u[r])) u[r] = std::clamp(u[r], space.low[r], space.high[r]);
     }
   }
   bool counted = !finite;
-  if (!IsValidAction(u_)) {
-    u_ = options_.fallback_action;  // a broken critic / QP, or an invalid discrete index
+  if (!IsValidAction(u)) {
+    u = options_.fallback_action;  // a broken critic / QP, or an invalid discrete index
     counted = true;
   }
   if (counted) {
     nonfinite_.fetch_add(1, std::memory_order_relaxed);
     intervened = true;
   }
-  out->action.col(i) = u_;
   return intervened;
 }
 

@@ -40,6 +40,11 @@
 // so it is normally there); if it has not arrived it waits up to
 // match_timeout, then drops the nominal batch (unmatched_nominal; the
 // env-sim's resend recovers). Memory is bounded by the window.
+// Outside the DDS loop, FilterOne decides one action (the Filter RPC) with
+// the same rule, counted in decisions/interventions/nonfinite_replaced; it
+// uses its own instance of the current critic (critics keep scratch
+// buffers), built from the same PolicyUpdate, and its own QP, behind a
+// mutex that only FilterOne callers take: the worker never waits for it.
 // Threads: one worker (both read-style subscribers) and the loader; stats()
 // and SetEps2 use atomics only.
 #pragma once
@@ -49,6 +54,7 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -57,6 +63,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 #include "libs/safety/cbf_qp_filter.h"
 #include "libs/safety/pairwise_cbf.h"
@@ -97,6 +104,14 @@ struct SafetyFilterOptions {
   // choice).
   double ego_safety_distance = std::numeric_limits<double>::quiet_NaN();
   sim::Space action_space;          // the env's action space (required; outputs clipped to it)
+  // Values of an observation (FilterOne's state), >= 0; 0 (default) = not
+  // checked (then FilterOne accepts any size in mode none).
+  int observation_dim = 0;
+  // q_filter: Q_safe's framed checkpoint bytes (the PolicyUpdate.checkpoint
+  // format), loaded by Create as critic version 1 before any PolicyUpdate
+  // arrives (a later update of any version replaces it); empty (default) =
+  // wait for the first update.
+  std::vector<uint8_t> initial_critic;
   // In place of a non-finite action where no safety action exists: act_dim
   // finite values inside the space; empty (default) = the box centre
   // (discrete: index 0).
@@ -121,13 +136,31 @@ struct SafetyFilterStats {
   uint64_t unfiltered_no_critic = 0;  // q_filter: passed before a critic had loaded
   uint64_t unmatched_nominal = 0;     // nominal batches dropped: no observation within match_timeout
   uint64_t rejected_nominal = 0;      // nominal batches of the wrong size (or observation size)
-  uint64_t critic_version = 0;        // loaded critic version (0 = none)
+  uint64_t critic_version = 0;        // critic version in use (0 = none)
   uint64_t swaps = 0;                 // critics swapped in
   uint64_t stale_updates = 0;         // critic updates not newer than the loaded one
   uint64_t failed_loads = 0;          // critic updates the factory failed on
   uint64_t publish_retries = 0;       // publishes refused by back-pressure and retried
   double latency_p50_us = 0.0;        // take nominal -> publish, microseconds, last 1024 batches
   double latency_p99_us = 0.0;
+};
+
+// FilterOne's answer.
+struct FilterOneResult {
+  Eigen::VectorXd action;          // the action to apply, act_dim values
+  bool intervened = false;         // not the nominal action (replaced or changed)
+  bool nominal_nonfinite = false;  // the nominal action had a NaN/inf
+  // q_filter: Q_safe(x, nominal); NaN when the nominal was not finite or
+  // in another mode.
+  double q_nominal = std::numeric_limits<double>::quiet_NaN();
+  uint64_t critic_version = 0;     // q_filter: the critic version used
+};
+
+// The critic in use: its version and the update it was built from (a
+// snapshot; SearchEps2 builds a private instance with critic_factory).
+struct CriticSource {
+  uint64_t version = 0;
+  std::shared_ptr<const transport::PolicyUpdate> update;
 };
 
 class SafetyFilterService final : public Service {
@@ -140,10 +173,24 @@ class SafetyFilterService final : public Service {
   absl::Status Start() override;
   void Stop() override;
 
-  // Sets eps2 for the following batches (thread-safe); InvalidArgument for
-  // a non-finite value (eps2 unchanged).
-  absl::Status SetEps2(double eps2);
+  // Sets eps2 for the following batches (thread-safe) and returns the value
+  // it replaced; InvalidArgument for a non-finite value (eps2 unchanged).
+  absl::StatusOr<double> SetEps2(double eps2);
   double eps2() const { return eps2_.load(std::memory_order_relaxed); }
+
+  // Decides one action outside the DDS loop (thread-safe), counted in the
+  // stats like a batch column. InvalidArgument naming the field for a state
+  // of the wrong size (observation_dim; cbf_qp: the world's observation) or
+  // with a non-finite value (the index), or a nominal action that is not
+  // act_dim values; FailedPrecondition in q_filter before a critic arrived.
+  // A non-finite nominal is replaced by the safety action and flagged.
+  absl::StatusOr<FilterOneResult> FilterOne(const Eigen::VectorXd& state,
+                                            const Eigen::VectorXd& nominal);
+
+  // The critic in use; nullopt before one arrived (or outside q_filter).
+  std::optional<CriticSource> current_critic() const;
+  // Its version; 0 = none.
+  uint64_t critic_version() const;
 
   SafetyFilterStats stats() const;
   const SafetyFilterOptions& options() const { return options_; }
@@ -151,8 +198,15 @@ class SafetyFilterService final : public Service {
 
  private:
   struct CriticSlot {
-    std::unique_ptr<safety::SafetyCritic> critic;
+    std::unique_ptr<safety::SafetyCritic> critic;  // the worker's instance
     uint64_t version = 0;
+    std::shared_ptr<const transport::PolicyUpdate> update;  // what it was built from
+  };
+  // Buffers of one filtering thread (the worker, or FilterOne's callers).
+  struct Scratch {
+    Eigen::VectorXd x, u, out;
+    std::vector<safety::AgentState2D> others;
+    safety::CbfQpFilter* cbf = nullptr;  // cbf_qp: this thread's QP (it keeps scratch rows)
   };
 
   explicit SafetyFilterService(SafetyFilterOptions options);
@@ -168,7 +222,11 @@ class SafetyFilterService final : public Service {
   bool FilterColumn(const transport::NominalActionBatch& nominal,
                     const transport::ObservationBatch* obs, int i, safety::SafetyCritic* critic,
                     double eps2, transport::ActionBatch* out);
-  bool FilterCbfQp(const Eigen::VectorXd& obs, Eigen::VectorXd* u, bool nominal_finite);
+  // The rule of the file comment on s->u (the nominal action, replaced by
+  // the action to apply) at state s->x; counts nonfinite_replaced. Returns
+  // intervened; *q_nominal = Q_safe(x, nominal) in q_filter with a critic.
+  bool FilterInPlace(safety::SafetyCritic* critic, double eps2, Scratch* s, double* q_nominal);
+  bool FilterCbfQp(Scratch* s, bool nominal_finite);
   bool IsValidAction(const Eigen::VectorXd& u) const;
 
   SafetyFilterOptions options_;
@@ -190,8 +248,14 @@ class SafetyFilterService final : public Service {
   // Worker-thread state.
   std::vector<std::shared_ptr<const transport::ObservationBatch>> window_;
   size_t window_next_ = 0;
-  Eigen::VectorXd x_, u_, out_;
-  std::vector<safety::AgentState2D> others_;
+  Scratch scratch_;
+
+  // FilterOne's critic instance (rebuilt when the version changes) and buffers.
+  absl::Mutex filter_one_mu_;
+  std::unique_ptr<safety::SafetyCritic> one_critic_ ABSL_GUARDED_BY(filter_one_mu_);
+  uint64_t one_version_ ABSL_GUARDED_BY(filter_one_mu_) = 0;
+  Scratch one_scratch_ ABSL_GUARDED_BY(filter_one_mu_);
+  std::unique_ptr<safety::CbfQpFilter> one_cbf_ ABSL_GUARDED_BY(filter_one_mu_);
 
   std::atomic<bool> started_{false};
   std::atomic<bool> stop_{false};

@@ -206,10 +206,13 @@ TEST(SafetyFilterService, QFilterReplacesNonFiniteBySafeActionAndSetEps2RejectsN
   EXPECT_EQ(a->intervened, (std::vector<uint8_t>{1, 0}));
   EXPECT_EQ(svc->stats().nonfinite_replaced, 1u);
 
-  EXPECT_TRUE(absl::IsInvalidArgument(svc->SetEps2(kNaN)));
-  EXPECT_TRUE(absl::IsInvalidArgument(svc->SetEps2(std::numeric_limits<double>::infinity())));
+  EXPECT_TRUE(absl::IsInvalidArgument(svc->SetEps2(kNaN).status()));
+  EXPECT_TRUE(
+      absl::IsInvalidArgument(svc->SetEps2(std::numeric_limits<double>::infinity()).status()));
   EXPECT_EQ(svc->eps2(), 0.0);
-  ASSERT_TRUE(svc->SetEps2(0.75).ok());
+  const absl::StatusOr<double> previous = svc->SetEps2(0.75);
+  ASSERT_TRUE(previous.ok());
+  EXPECT_EQ(*previous, 0.0);
   EXPECT_EQ(svc->eps2(), 0.75);
   a = f.Filter(1, Row({0.4, 0.1}), Row({0.0, 0.2}));  // Q = 0.6 and 0.7, both <= 0.75 now
   ASSERT_TRUE(a.has_value());
@@ -335,9 +338,27 @@ TEST(SafetyFilterService, CbfQpIntervenesHeadOnAndNotWhenFarApart) {
   const safety::Qp2Solution from_zero = qp.Filter(ego, model, 0.5, others, Eigen::Vector2d::Zero());
   EXPECT_NEAR(a->action(0, 2), from_zero.a[0], 1e-9);  // NaN: the QP with a_nom = 0
   EXPECT_NEAR(a->action(1, 2), from_zero.a[1], 1e-9);
-  const SafetyFilterStats s = svc->stats();
+  SafetyFilterStats s = svc->stats();
   EXPECT_EQ(s.interventions, 2u);
   EXPECT_EQ(s.nonfinite_replaced, 1u);
+
+  // FilterOne (its own QP instance) gives the same answers.
+  auto one = svc->FilterOne(x.col(0), Eigen::Vector2d(2.0, 0.0));
+  ASSERT_TRUE(one.ok()) << one.status();
+  EXPECT_TRUE(one->intervened);
+  EXPECT_NEAR(one->action[0], braking.a[0], 1e-9);
+  EXPECT_NEAR(one->action[1], braking.a[1], 1e-9);
+  one = svc->FilterOne(x.col(0), Eigen::Vector2d(kNaN, 0.0));
+  ASSERT_TRUE(one.ok());
+  EXPECT_TRUE(one->nominal_nonfinite);
+  EXPECT_NEAR(one->action[0], from_zero.a[0], 1e-9);
+  EXPECT_NEAR(one->action[1], from_zero.a[1], 1e-9);
+  EXPECT_TRUE(absl::IsInvalidArgument(
+      svc->FilterOne(Eigen::VectorXd::Zero(3), Eigen::Vector2d::Zero()).status()));
+  s = svc->stats();
+  EXPECT_EQ(s.decisions, 5u);
+  EXPECT_EQ(s.interventions, 4u);
+  EXPECT_EQ(s.nonfinite_replaced, 2u);
   svc->Stop();
 }
 
@@ -365,6 +386,82 @@ TEST(SafetyFilterService, OptionsAreValidatedNamingTheField) {
               HasSubstr("SafetyFilterOptions.action_space"));
   EXPECT_TRUE(SafetyFilterModeFromName("q_filter").ok());
   EXPECT_TRUE(absl::IsInvalidArgument(SafetyFilterModeFromName("qp").status()));
+}
+
+TEST(SafetyFilterService, FilterOneAppliesEq35CountsAndValidates) {
+  Fixture f(608);
+  SafetyFilterOptions o = QFilterOptions(0.5);
+  o.observation_dim = 1;
+  auto svc = std::move(SafetyFilterService::Create(f.bus.get(), o)).value();
+  ASSERT_TRUE(svc->Start().ok());
+  const Eigen::VectorXd x = Eigen::VectorXd::Constant(1, 0.2);
+  EXPECT_TRUE(absl::IsFailedPrecondition(
+      svc->FilterOne(x, Eigen::VectorXd::Constant(1, 0.0)).status()));  // no critic yet
+  EXPECT_FALSE(svc->current_critic().has_value());
+  f.PublishCritic(3);
+  ASSERT_TRUE(WaitFor([&] { return svc->critic_version() == 3; }));
+  ASSERT_TRUE(svc->current_critic().has_value());
+  EXPECT_EQ(svc->current_critic()->version, 3u);
+
+  // Q(0.2, 0.2) = 0.6 > 0.5: passes.
+  auto r = svc->FilterOne(x, Eigen::VectorXd::Constant(1, 0.2));
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_FALSE(r->intervened);
+  EXPECT_EQ(r->action[0], 0.2);
+  EXPECT_DOUBLE_EQ(r->q_nominal, 0.6);
+  EXPECT_EQ(r->critic_version, 3u);
+  // Q(0.2, 0.4) = 0.4 <= 0.5: pi_safe(x) = -0.2.
+  r = svc->FilterOne(x, Eigen::VectorXd::Constant(1, 0.4));
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->intervened);
+  EXPECT_EQ(r->action[0], -0.2);
+  EXPECT_DOUBLE_EQ(r->q_nominal, 0.4);
+  // Non-finite nominal: replaced by pi_safe(x), flagged, q unset (NaN).
+  r = svc->FilterOne(x, Eigen::VectorXd::Constant(1, kNaN));
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->intervened);
+  EXPECT_TRUE(r->nominal_nonfinite);
+  EXPECT_EQ(r->action[0], -0.2);
+  EXPECT_TRUE(std::isnan(r->q_nominal));
+  const SafetyFilterStats s = svc->stats();
+  EXPECT_EQ(s.decisions, 3u);
+  EXPECT_EQ(s.interventions, 2u);
+  EXPECT_EQ(s.nonfinite_replaced, 1u);
+  EXPECT_EQ(s.batches, 0u);
+
+  auto bad = svc->FilterOne(Eigen::VectorXd::Zero(2), Eigen::VectorXd::Zero(1));
+  EXPECT_TRUE(absl::IsInvalidArgument(bad.status()));
+  EXPECT_THAT(bad.status().message(), HasSubstr("FilterRequest.state"));
+  bad = svc->FilterOne(Eigen::VectorXd::Constant(1, kNaN), Eigen::VectorXd::Zero(1));
+  EXPECT_TRUE(absl::IsInvalidArgument(bad.status()));
+  EXPECT_THAT(bad.status().message(), HasSubstr("FilterRequest.state[0]"));
+  bad = svc->FilterOne(x, Eigen::VectorXd::Zero(2));
+  EXPECT_TRUE(absl::IsInvalidArgument(bad.status()));
+  EXPECT_THAT(bad.status().message(), HasSubstr("FilterRequest.nominal_action"));
+  EXPECT_EQ(svc->stats().decisions, 3u);
+  svc->Stop();
+}
+
+TEST(SafetyFilterService, InitialCriticIsLoadedAtCreateAsVersionOne) {
+  Fixture f(609);
+  SafetyFilterOptions o = QFilterOptions(0.0);
+  o.initial_critic = {1, 2, 3};
+  auto svc = std::move(SafetyFilterService::Create(f.bus.get(), o)).value();
+  EXPECT_EQ(svc->critic_version(), 1u);
+  ASSERT_TRUE(svc->current_critic().has_value());
+  EXPECT_EQ(svc->current_critic()->update->checkpoint, (std::vector<uint8_t>{1, 2, 3}));
+  o.critic_factory =
+      [](const PolicyUpdate&) -> absl::StatusOr<std::unique_ptr<safety::SafetyCritic>> {
+    return absl::DataLossError("bad bytes");
+  };
+  auto failed = SafetyFilterService::Create(f.bus.get(), o);
+  EXPECT_TRUE(absl::IsDataLoss(failed.status()));
+  EXPECT_THAT(failed.status().message(), HasSubstr("initial_critic"));
+  SafetyFilterOptions none;
+  none.run_id = kRun;
+  none.action_space = Box1();
+  none.initial_critic = {1};
+  EXPECT_TRUE(absl::IsInvalidArgument(SafetyFilterService::Create(f.bus.get(), none).status()));
 }
 
 }  // namespace
