@@ -3,28 +3,13 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "libs/core/random.h"
 #include "libs/core/status.h"
-#include "libs/experiment/algorithm_factory.h"
-#include "libs/experiment/q_filter_spec.h"
-#include "libs/experiment/spec_convert.h"
 #include "services/cluster/run_config_proto.h"
 #include "services/env_sim/env_sim_config.h"
 #include "services/policy_server/policy_server_config.h"
+#include "services/safety_filter/safety_filter_config.h"
 
 namespace cosafe::services {
-namespace {
-
-namespace v1 = ::cosafe::experiment::v1;
-
-absl::StatusOr<sim::Space> ActionSpaceOf(const v1::ExperimentSpec& spec) {
-  COSAFE_ASSIGN_OR_RETURN(const sim::EnvFactory factory,
-                          experiment::MakeEnvFactory(spec.environment()));
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::Env> env, factory());
-  return env->action_space();
-}
-
-}  // namespace
 
 absl::StatusOr<std::unique_ptr<EmbeddedCluster>> EmbeddedCluster::Create(EmbeddedOptions options) {
   if (options.domain_id < 0) {
@@ -86,33 +71,9 @@ absl::Status EmbeddedCluster::StartPolicyServer(const PolicyRunConfig& config) {
 }
 
 absl::Status EmbeddedCluster::StartSafetyFilter(const SafetyFilterRunConfig& config) {
-  SafetyFilterOptions o;
-  o.run_id = config.run_id;
-  switch (config.mode) {
-    case v1::SAFETY_MODE_Q_FILTER: {
-      if (!experiment::IsQFilterRecipeSpec(config.spec)) {
-        return absl::UnimplementedError(
-            "embedded cluster: q_filter is wired for the Q-filter recipe's SAC critic only");
-      }
-      COSAFE_ASSIGN_OR_RETURN(const experiment::QFilterRecipeOptions recipe,
-                              experiment::ToQFilterRecipeOptions(config.spec, config.seed));
-      o.mode = SafetyFilterMode::kQFilter;
-      const experiment::SafetyCriticFactory critic = experiment::MakeQFilterCriticFactory(recipe);
-      o.critic_factory = [critic](const transport::PolicyUpdate& update) {
-        return critic(absl::string_view(reinterpret_cast<const char*>(update.checkpoint.data()),
-                                        update.checkpoint.size()));
-      };
-      break;
-    }
-    case v1::SAFETY_MODE_CBF_QP:
-      return absl::UnimplementedError(
-          "embedded cluster: cbf_qp runs are not wired into the pipeline yet");
-    default:
-      o.mode = SafetyFilterMode::kNone;
-      break;
-  }
-  o.eps2 = config.eps2;
-  COSAFE_ASSIGN_OR_RETURN(o.action_space, ActionSpaceOf(config.spec));
+  // The distributed safety filter's own conversion (the same SafetyFilterConfig).
+  COSAFE_ASSIGN_OR_RETURN(SafetyFilterOptions o,
+                          SafetyFilterOptionsFromConfig(ToSafetyFilterConfig(config)));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SafetyFilterService> service,
                           SafetyFilterService::Create(bus_.get(), std::move(o)));
   absl::MutexLock lock(&mu_);
