@@ -23,6 +23,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   # network namespaces for DDS tests
   iproute2 util-linux
+  # validates docker-compose.yml without a Docker engine (tests/deploy)
+  docker-compose
 )
 if [ "${1:-}" = "--bench" ]; then
   # PyTorch side of the side-by-side benchmark (Debian's torch uses the

@@ -31,3 +31,9 @@ if(TARGET cosafe::grpc_proto)
     DEPS cosafe::service_common gRPC::grpc++ gRPC::grpc++_reflection absl::status absl::statusor
          absl::strings)
 endif()
+
+# cosafe-health: grpc.health.v1 probe for container health checks and the
+# local cluster launcher (deploy/); raw bytes, Debian ships no health.proto.
+add_executable(cosafe-health health_probe_main.cc)
+target_link_libraries(cosafe-health PRIVATE gRPC::grpc++ CLI11::CLI11)
+cosafe_warnings(cosafe-health)

@@ -110,6 +110,8 @@ absl::StatusOr<std::unique_ptr<ExperimentsGrpcServer>> ExperimentsGrpcServer::St
     return absl::UnavailableError(
         absl::StrCat("Experiments API: cannot listen on ", s->options_.listen));
   }
+  s->server_->GetHealthCheckService()->SetServingStatus(
+      ::cosafe::experiments::v1::Experiments::service_full_name(), true);
   return s;
 }
 

@@ -50,3 +50,19 @@ if(TARGET cosafe::transport_fastdds AND TARGET cosafe::transport_cyclonedds
   add_dependencies(system_dds_pipeline_system_test cosafe-env-sim cosafe-policy-server
     cosafe-safety-filter)
 endif()
+
+# Distributed mode: the local cluster launcher (deploy/local), one process
+# per service, both vendors, submitted over gRPC (loopback-only netns).
+if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
+   AND TARGET cosafe-health AND TARGET cosafe::transport_fastdds
+   AND TARGET cosafe::transport_cyclonedds)
+  cosafe_test(system_distributed_cluster_system_test
+    SOURCES distributed_cluster_system_test.cc
+    DEPS cosafe::store cosafe::core
+    LABELS system NETNS TIMEOUT 600)
+  target_compile_definitions(system_distributed_cluster_system_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BUILD_DIR="${PROJECT_BINARY_DIR}"
+    COSAFE_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(system_distributed_cluster_system_test cosafe cosafe-learner
+    cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
+endif()
