@@ -9,6 +9,16 @@
 #include "libs/transport/inproc_bus.h"
 
 namespace cosafe::transport {
+
+bool SubscriberOptions::Accepts(MessageType type, const void* sample) const {
+  if (!run_id_filter.empty() && RunIdOf(type, sample) != run_id_filter) return false;
+  if (env_id_filter.has_value()) {
+    const std::optional<uint32_t> env_id = EnvIdOf(type, sample);
+    if (env_id.has_value() && *env_id != *env_id_filter) return false;
+  }
+  return true;
+}
+
 namespace {
 
 struct Registry {

@@ -85,12 +85,20 @@ struct SubscriberStats {
   uint64_t delivered = 0;        // handed to the application (Take or callback)
   uint64_t dropped = 0;          // discarded by QoS (keep-last replacement, best-effort full queue)
   uint64_t rejected = 0;         // failed Validate(): never delivered
-  uint64_t filtered = 0;         // run_id different from SubscriberOptions::run_id_filter
+  uint64_t filtered = 0;         // refused by SubscriberOptions' run_id / env_id filters
   uint64_t callback_errors = 0;  // callback threw (sample counted as delivered)
 };
 
 struct SubscriberOptions {
   std::string run_id_filter;  // non-empty: deliver only samples of this run
+  // Set: deliver only samples of this env_id (types that carry one; others
+  // always pass). Filtered samples never occupy the subscriber's queue, so
+  // one env-sim's actions cannot back-pressure another's (several env-sims
+  // share a run's Action topic). Default: every env_id.
+  std::optional<uint32_t> env_id_filter;
+
+  // Whether `sample` (of `type`) passes both filters.
+  bool Accepts(MessageType type, const void* sample) const;
 };
 
 // ---- Backend-facing, type-erased layer -------------------------------------

@@ -151,8 +151,7 @@ class SubscriberState {
       rejected_.fetch_add(1, std::memory_order_relaxed);
       return absl::OkStatus();
     }
-    if (!spec_.options.run_id_filter.empty() &&
-        RunIdOf(spec_.topic.type, sample.get()) != spec_.options.run_id_filter) {
+    if (!spec_.options.Accepts(spec_.topic.type, sample.get())) {
       filtered_.fetch_add(1, std::memory_order_relaxed);
       return absl::OkStatus();
     }

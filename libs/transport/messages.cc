@@ -237,6 +237,17 @@ const std::string& RunIdOf(MessageType type, const void* sample) {
   });
 }
 
+std::optional<uint32_t> EnvIdOf(MessageType type, const void* sample) {
+  return VisitMessageType(type, [sample](auto tag) -> std::optional<uint32_t> {
+    using T = typename decltype(tag)::type;
+    if constexpr (requires(const T& t) { t.env_id; }) {
+      return static_cast<const T*>(sample)->env_id;
+    } else {
+      return std::nullopt;
+    }
+  });
+}
+
 std::string InstanceKeyOf(MessageType type, const void* sample) {
   return VisitMessageType(type, [sample](auto tag) {
     using T = typename decltype(tag)::type;

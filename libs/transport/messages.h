@@ -23,6 +23,7 @@
 #include <concepts>
 #include <cstdint>
 #include <span>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -201,6 +202,8 @@ decltype(auto) VisitMessageType(MessageType type, F&& f) {
 // Type-erased access for backends: `sample` points at the struct of `type`.
 absl::Status ValidateSample(MessageType type, const void* sample);
 const std::string& RunIdOf(MessageType type, const void* sample);
+// The sample's env_id, for the types that carry one (nullopt otherwise).
+std::optional<uint32_t> EnvIdOf(MessageType type, const void* sample);
 std::string InstanceKeyOf(MessageType type, const void* sample);
 
 // Wire-conversion helpers for the DDS backends: a column-major sequence of

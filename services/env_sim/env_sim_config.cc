@@ -73,6 +73,8 @@ absl::StatusOr<EnvSimOptions> EnvSimOptionsFromConfig(const cosafe::envsim::v1::
   o.max_transitions = config.max_steps();
   o.resend_interval = absl::Milliseconds(
       config.has_action_timeout_ms() ? config.action_timeout_ms() : kDefaultActionTimeoutMs);
+  // A hosted sim serves a learner in another process: wait for discovery.
+  o.match_timeout = kHostedMatchTimeout;
   COSAFE_RETURN_IF_ERROR(ValidateEnvSimOptions(o));
   return o;
 }

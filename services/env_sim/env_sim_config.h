@@ -10,9 +10,11 @@
 //   seed                    -> seed
 //   max_steps (>= 0)        -> max_transitions (0 = until Stop)
 //   action_timeout_ms (>=1) -> resend_interval; default 1000 ms when unset
+//   (always)                -> match_timeout = kHostedMatchTimeout
 #pragma once
 
 #include "absl/status/statusor.h"
+#include "absl/time/time.h"
 #include "proto/cosafe/envsim/v1/envsim_service.pb.h"
 #include "services/env_sim/env_sim_service.h"
 
@@ -20,6 +22,9 @@ namespace cosafe::services {
 
 // Largest EnvSimConfig.num_envs accepted (the proto's range).
 inline constexpr int kMaxEnvSimInstances = 1024;
+// EnvSimOptions.match_timeout of a configured sim: Start waits this long
+// for the learner's and the policy server's subscriptions to match.
+inline constexpr absl::Duration kHostedMatchTimeout = absl::Seconds(5);
 // EnvSimConfig.action_timeout_ms when unset, ms.
 inline constexpr int kDefaultActionTimeoutMs = 1000;
 

@@ -1,5 +1,7 @@
 #include "services/env_sim/env_sim_service.h"
 
+#include "absl/time/clock.h"
+
 #include <algorithm>
 #include <chrono>
 #include <utility>
@@ -48,6 +50,9 @@ absl::Status ValidateEnvSimOptions(const EnvSimOptions& o) {
     return absl::InvalidArgumentError(absl::StrCat("EnvSimOptions.publish_timeout must be > 0, got ",
                                                    absl::FormatDuration(o.publish_timeout)));
   }
+  if (o.match_timeout < absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("EnvSimOptions.match_timeout must be >= 0");
+  }
   if (o.resend_interval < absl::ZeroDuration()) {
     return absl::InvalidArgumentError(
         absl::StrCat("EnvSimOptions.resend_interval must be >= 0, got ",
@@ -75,6 +80,8 @@ absl::StatusOr<std::unique_ptr<EnvSimService>> EnvSimService::Create(transport::
                               o.transition_topic, WithRetrySlice(transport::QosProfile::Batch())));
   transport::SubscriberOptions sub_options;
   sub_options.run_id_filter = o.run_id;
+  // Only this sim's actions: other env-sims of the run share the topic.
+  sub_options.env_id_filter = o.env_id;
   COSAFE_ASSIGN_OR_RETURN(svc->action_sub_, bus->CreateSubscriber<transport::ActionBatch>(
                                                 o.action_topic, "command", sub_options));
   return svc;
@@ -98,6 +105,22 @@ absl::Status EnvSimService::Start() {
   vec_options.seed = options_.seed;
   COSAFE_ASSIGN_OR_RETURN(env_, sim::VecEnv::Create(options_.factory, vec_options));
   COSAFE_RETURN_IF_ERROR(core::Annotate(env_->Reset(&first_obs_), "env-sim: VecEnv::Reset"));
+  if (options_.match_timeout > absl::ZeroDuration()) {
+    const absl::Time until = absl::Now() + options_.match_timeout;
+    while (transition_pub_->matched_subscribers() < 1 || obs_pub_->matched_subscribers() < 1) {
+      if (absl::Now() >= until) {
+        started_.store(false);
+        return absl::FailedPreconditionError(absl::StrCat(
+            "env-sim (run '", options_.run_id, "' env_id ", options_.env_id, "): after ",
+            absl::FormatDuration(options_.match_timeout), " ",
+            transition_pub_->matched_subscribers(), " subscriber(s) of ", options_.transition_topic,
+            " (the learner) and ", obs_pub_->matched_subscribers(), " of ",
+            options_.observation_topic,
+            " (the policy server) matched; are they on the same transport and domain?"));
+      }
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+  }
   start_ns_.store(SteadyNowNs(), std::memory_order_release);
   worker_ = std::thread([this] { Run(); });
   return absl::OkStatus();

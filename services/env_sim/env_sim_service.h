@@ -21,9 +21,11 @@
 //     then ObservationBatch step+1 (episode_start = 1 where an instance
 //     auto-reset).
 //   ActionBatches of another step (stale, duplicated) are counted in
-//   stale_actions; of another env_id, with wrong sizes, or refused by the
-//   environment (e.g. a discrete index out of range) in rejected_actions;
-//   either way ignored (the env does not move).
+//   stale_actions; with wrong sizes, or refused by the environment (e.g. a
+//   discrete index out of range) in rejected_actions; either way ignored
+//   (the env does not move). Actions of another env_id never reach the
+//   service (its subscription filters them: env-sims of one run share the
+//   Action topic, and must not fill each other's queues).
 //   With max_transitions > 0 the service stops publishing once that many env
 //   transitions (num_envs per vector step) are done; WaitUntilDone then
 //   returns OK.
@@ -76,6 +78,13 @@ struct EnvSimOptions {
   // No valid action for this long: publish the current observation again;
   // 0 = never; >= 0. Default 5 s.
   absl::Duration resend_interval = absl::Seconds(5);
+  // Start waits up to this long until the Transition and Observation
+  // publishers each match a subscriber (the learner; the policy server),
+  // so that no transition is published before DDS discovery matched the
+  // learner (a volatile topic drops samples nobody matched yet); none
+  // matched in time is FailedPrecondition. 0 = no wait (one-run mode,
+  // inproc); >= 0. Default 0; the gRPC host sets 5 s.
+  absl::Duration match_timeout = absl::ZeroDuration();
   std::string observation_topic = std::string(transport::kObservationTopic);  // default cosafe_observation
   std::string action_topic = std::string(transport::kActionTopic);            // default cosafe_action
   std::string transition_topic = std::string(transport::kTransitionTopic);    // default cosafe_transition
@@ -89,7 +98,7 @@ struct EnvSimStats {
   uint64_t transitions = 0;          // env transitions (N per vector step)
   uint64_t episodes = 0;             // episodes finished, over all instances
   uint64_t stale_actions = 0;        // ActionBatches of another step (ignored)
-  uint64_t rejected_actions = 0;     // other env_id, wrong sizes, or refused by the env (ignored)
+  uint64_t rejected_actions = 0;     // wrong sizes or refused by the env (ignored); other env_ids are filtered by the bus
   uint64_t publish_retries = 0;      // publishes refused by back-pressure and retried
   uint64_t resent_observations = 0;  // observation batches published again (resend_interval)
   uint64_t step = 0;                 // current vector step (the one awaiting its action)

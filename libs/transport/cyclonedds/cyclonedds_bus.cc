@@ -459,8 +459,7 @@ class SubscriberState {
       }
       return {Outcome::kRejected, {}};
     }
-    const std::string& filter = spec_.options.run_id_filter;
-    if (!filter.empty() && RunIdOf(spec_.topic.type, sample->get()) != filter) {
+    if (!spec_.options.Accepts(spec_.topic.type, sample->get())) {
       return {Outcome::kFiltered, {}};
     }
     std::string key = KeepLast(qos()) ? InstanceKeyOf(spec_.topic.type, sample->get()) : "";

@@ -724,8 +724,7 @@ class TypedReader final : public ReaderCore {
       Reject(status);
       return true;
     }
-    const std::string& filter = spec_.options.run_id_filter;
-    if (!filter.empty() && sample->run_id != filter) {
+    if (!spec_.options.Accepts(T::kType, sample.get())) {
       CountFiltered();
       return true;
     }

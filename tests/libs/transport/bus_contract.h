@@ -421,6 +421,40 @@ TEST_P(BusContractTest, RunIdFilterDeliversOnlyThatRun) {
   EXPECT_EQ((*all)->TakeAll().size(), 10u);
 }
 
+TEST_P(BusContractTest, EnvIdFilterDeliversOnlyThatEnvIdAndOthersNeverFillTheQueue) {
+  // A blocking keep-all subscriber of env_id 1 that nobody takes from: the
+  // env_id 0 samples are filtered and never occupy its queue, so the writer
+  // is never held back by them.
+  SubscriberOptions only_1;
+  only_1.run_id_filter = "run-A";
+  only_1.env_id_filter = 1;
+  auto sub = bus_->CreateSubscriber<ObservationBatch>("envs", "batch", only_1);
+  auto pub = bus_->CreatePublisher<ObservationBatch>("envs", "batch");
+  ASSERT_TRUE(sub.ok() && pub.ok());
+  ASSERT_TRUE(WaitFor([&] { return (*pub)->matched_subscribers() == 1; }));
+  constexpr uint64_t kOthers = 200;  // > the "batch" queue of 64
+  for (uint64_t i = 0; i < kOthers; ++i) {
+    ASSERT_TRUE((*pub)->Publish(MakeObs(i, 1, 1, "run-A", 0)).ok()) << i;
+  }
+  ASSERT_TRUE((*pub)->Publish(MakeObs(0, 1, 1, "run-A", 1)).ok());
+  ASSERT_TRUE((*pub)->Publish(MakeObs(0, 1, 1, "run-B", 1)).ok());
+  ASSERT_TRUE(WaitFor([&] { return (*sub)->stats().received == kOthers + 2; }));
+  std::vector<ObservationBatch> got = (*sub)->TakeAll();
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].env_id, 1u);
+  EXPECT_EQ(got[0].run_id, "run-A");
+  EXPECT_EQ((*sub)->stats().filtered, kOthers + 1);
+  // Types without an env_id pass the env_id filter.
+  SubscriberOptions any_policy;
+  any_policy.env_id_filter = 7;
+  auto policies = bus_->CreateSubscriber<PolicyUpdate>("envs_policy", "policy", any_policy);
+  auto policy_pub = bus_->CreatePublisher<PolicyUpdate>("envs_policy", "policy");
+  ASSERT_TRUE(policies.ok() && policy_pub.ok());
+  ASSERT_TRUE(WaitFor([&] { return (*policy_pub)->matched_subscribers() == 1; }));
+  ASSERT_TRUE((*policy_pub)->Publish(MakePolicy(1, 64)).ok());
+  EXPECT_TRUE((*policies)->Take(absl::Seconds(5)).has_value());
+}
+
 TEST_P(BusContractTest, CallbackExceptionsAreCountedAndDeliveryContinues) {
   std::atomic<int> calls{0};
   auto sub = bus_->CreateCallbackSubscriber<ObservationBatch>(

@@ -158,7 +158,7 @@ TEST(EnvSimService, StaleAndMismatchedActionsAreCountedAndIgnored) {
   ASSERT_TRUE(f.obs->Take(absl::Seconds(5)).has_value());
   const Eigen::MatrixXd a = Eigen::MatrixXd::Constant(1, 2, 0.5);
   ASSERT_TRUE(f.actions->Publish(MakeAction(5, a)).ok());                           // stale step
-  ASSERT_TRUE(f.actions->Publish(MakeAction(0, a, /*env_id=*/9)).ok());             // other batch
+  ASSERT_TRUE(f.actions->Publish(MakeAction(0, a, /*env_id=*/9)).ok());             // filtered by the bus
   ASSERT_TRUE(f.actions->Publish(MakeAction(0, Eigen::MatrixXd::Zero(1, 3))).ok());  // wrong size
   ASSERT_TRUE(f.actions->Publish(MakeAction(0, Eigen::MatrixXd::Zero(2, 2))).ok());  // wrong dim
   ActionBatch other_run = MakeAction(0, a);
@@ -167,7 +167,7 @@ TEST(EnvSimService, StaleAndMismatchedActionsAreCountedAndIgnored) {
   EXPECT_FALSE(f.transitions->Take(absl::Milliseconds(300)).has_value());
   EnvSimStats s = svc->stats();
   EXPECT_EQ(s.stale_actions, 1u);
-  EXPECT_EQ(s.rejected_actions, 3u);
+  EXPECT_EQ(s.rejected_actions, 2u);  // another env_id never reaches the service
   EXPECT_EQ(s.vector_steps, 0u);
   // The right action still moves the env.
   ASSERT_TRUE(f.actions->Publish(MakeAction(0, a)).ok());
@@ -242,6 +242,28 @@ TEST(EnvSimService, ResendsTheObservationWhenNoActionArrives) {
   EXPECT_TRUE(SameBits(first->obs, again->obs));
   EXPECT_EQ(again->episode_start, first->episode_start);
   EXPECT_GE(svc->stats().resent_observations, 1u);
+  svc->Stop();
+}
+
+TEST(EnvSimService, StartWaitsForTheLearnersSubscriptionAndFailsClearlyWithoutIt) {
+  // No subscriber of the Transition topic on this domain: Start refuses.
+  transport::BusOptions bo;
+  bo.domain_id = 977;
+  auto bus = std::move(transport::CreateBus("inproc", bo)).value();
+  auto obs = std::move(bus->CreateSubscriber<ObservationBatch>(transport::kObservationTopic, "batch"))
+                 .value();
+  EnvSimOptions o = Options(2, 1, 0);
+  o.match_timeout = absl::Milliseconds(100);
+  auto lonely = std::move(EnvSimService::Create(bus.get(), o)).value();
+  const absl::Status s = lonely->Start();
+  EXPECT_TRUE(absl::IsFailedPrecondition(s)) << s;
+  EXPECT_THAT(std::string(s.message()), HasSubstr("cosafe_transition"));
+  EXPECT_FALSE(obs->Take(absl::Milliseconds(50)).has_value()) << "published before matching";
+  // With the learner's subscription present, Start goes ahead.
+  Fixture f(978);
+  auto svc = std::move(EnvSimService::Create(f.bus.get(), o)).value();
+  ASSERT_TRUE(svc->Start().ok());
+  EXPECT_TRUE(f.obs->Take(absl::Seconds(5)).has_value());
   svc->Stop();
 }
 
