@@ -38,6 +38,10 @@ absl::Status SplitHostPort(const std::string& host_port, std::string* host, std:
           absl::StrCat("port of '", host_port, "' is not a number"));
     }
   }
+  if (port->size() > 5 || std::stoi(*port) < 1 || std::stoi(*port) > 65535) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("port of '", host_port, "' must be in 1..65535"));
+  }
   return absl::OkStatus();
 }
 
@@ -53,15 +57,20 @@ absl::Status ValidateRemoteClusterOptions(const RemoteClusterOptions& o) {
   if (o.policy_server.empty()) {
     return absl::InvalidArgumentError("RemoteClusterOptions.policy_server is required");
   }
-  COSAFE_RETURN_IF_ERROR(SplitHostPort(o.policy_server, &host, &port));
+  COSAFE_RETURN_IF_ERROR(core::Annotate(SplitHostPort(o.policy_server, &host, &port),
+                                        "RemoteClusterOptions.policy_server"));
   if (o.safety_filter.empty()) {
     return absl::InvalidArgumentError("RemoteClusterOptions.safety_filter is required");
   }
-  COSAFE_RETURN_IF_ERROR(SplitHostPort(o.safety_filter, &host, &port));
+  COSAFE_RETURN_IF_ERROR(core::Annotate(SplitHostPort(o.safety_filter, &host, &port),
+                                        "RemoteClusterOptions.safety_filter"));
   if (o.env_sims.empty()) {
     return absl::InvalidArgumentError("RemoteClusterOptions.env_sims needs at least one address");
   }
-  for (const std::string& e : o.env_sims) COSAFE_RETURN_IF_ERROR(SplitHostPort(e, &host, &port));
+  for (size_t i = 0; i < o.env_sims.size(); ++i) {
+    COSAFE_RETURN_IF_ERROR(core::Annotate(SplitHostPort(o.env_sims[i], &host, &port),
+                                          absl::StrCat("RemoteClusterOptions.env_sims[", i, "]")));
+  }
   if (o.call_deadline_ms < 1) {
     return absl::InvalidArgumentError("RemoteClusterOptions.call_deadline_ms must be >= 1");
   }
@@ -75,7 +84,7 @@ absl::StatusOr<std::vector<std::string>> ResolveAll(const std::string& host_port
   std::string host, port;
   COSAFE_RETURN_IF_ERROR(SplitHostPort(host_port, &host, &port));
   addrinfo hints{};
-  hints.ai_family = AF_UNSPEC;
+  hints.ai_family = AF_INET;  // the services listen on IPv4 (127.0.0.1 by default)
   hints.ai_socktype = SOCK_STREAM;
   addrinfo* found = nullptr;
   const int rc = getaddrinfo(host.c_str(), port.c_str(), &hints, &found);
@@ -147,9 +156,9 @@ absl::Status RemoteClusterControl::WaitUntilReachable(int64_t timeout_ms) {
     return filter_->GetStats(ContextWithDeadline(500).get(), r, &out);
   }));
   EnvSimCount();
-  for (uint32_t k = 0; k < static_cast<uint32_t>(env_sim_addresses().size()); ++k) {
-    envsim::EnvSim::Stub* stub = EnvStub(k);
-    COSAFE_RETURN_IF_ERROR(wait("env-sim", env_sim_addresses()[k], [&] {
+  for (const std::string& address : env_sim_addresses()) {
+    envsim::EnvSim::Stub* stub = StubFor(address);
+    COSAFE_RETURN_IF_ERROR(wait("env-sim", address, [&] {
       envsim::GetStatsRequest r;
       r.set_run_id("-");
       envsim::EnvSimStats out;
@@ -172,12 +181,6 @@ int RemoteClusterControl::EnvSimCount() const {
   }
   absl::MutexLock lock(&mu_);
   env_addresses_ = addresses;
-  for (const std::string& a : env_addresses_) {
-    if (env_stubs_.count(a) == 0) {
-      env_stubs_[a] = std::shared_ptr<envsim::EnvSim::Stub>(
-          envsim::EnvSim::NewStub(MakeServiceChannel(a)).release());
-    }
-  }
   return static_cast<int>(env_addresses_.size());
 }
 
@@ -186,48 +189,59 @@ std::vector<std::string> RemoteClusterControl::env_sim_addresses() const {
   return env_addresses_;
 }
 
-envsim::EnvSim::Stub* RemoteClusterControl::EnvStub(uint32_t env_id) const {
+envsim::EnvSim::Stub* RemoteClusterControl::StubFor(const std::string& address) const {
   absl::MutexLock lock(&mu_);
-  if (env_id >= env_addresses_.size()) return nullptr;
-  return env_stubs_.at(env_addresses_[env_id]).get();
+  std::unique_ptr<envsim::EnvSim::Stub>& stub = env_stubs_[address];
+  if (stub == nullptr) stub = envsim::EnvSim::NewStub(MakeServiceChannel(address));
+  return stub.get();
 }
 
 absl::Status RemoteClusterControl::StartPolicyServer(const PolicyRunConfig& config) {
   policy::ConfigureRequest request;
   *request.mutable_config() = ToPolicyServerConfig(config);
+  {
+    // Recorded first: whatever the call's outcome (a deadline can hide a
+    // success), StopRun releases it.
+    absl::MutexLock lock(&mu_);
+    RunState& run = runs_[config.run_id];
+    run.policy = request.config();
+    run.has_policy = true;
+  }
   policy::ConfigureResponse response;
-  COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
+  return FromGrpcStatus(
       policy_->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), request, &response),
-      absl::StrCat("PolicyServer.Configure at ", options_.policy_server)));
-  absl::MutexLock lock(&mu_);
-  RunState& run = runs_[config.run_id];
-  run.policy = request.config();
-  run.has_policy = true;
-  return absl::OkStatus();
+      absl::StrCat("PolicyServer.Configure at ", options_.policy_server));
 }
 
 absl::Status RemoteClusterControl::StartSafetyFilter(const SafetyFilterRunConfig& config) {
   safetyfilter::ConfigureRequest request;
   *request.mutable_config() = ToSafetyFilterConfig(config);
+  {
+    absl::MutexLock lock(&mu_);
+    RunState& run = runs_[config.run_id];
+    run.filter = request.config();
+    run.has_filter = true;
+  }
   safetyfilter::ConfigureResponse response;
-  COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
+  return FromGrpcStatus(
       filter_->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), request, &response),
-      absl::StrCat("SafetyFilter.Configure at ", options_.safety_filter)));
-  absl::MutexLock lock(&mu_);
-  RunState& run = runs_[config.run_id];
-  run.filter = request.config();
-  run.has_filter = true;
-  return absl::OkStatus();
+      absl::StrCat("SafetyFilter.Configure at ", options_.safety_filter));
 }
 
 absl::Status RemoteClusterControl::StartEnvSim(const EnvSimRunConfig& config) {
-  envsim::EnvSim::Stub* stub = EnvStub(config.env_id);
-  if (stub == nullptr) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "env_id ", config.env_id, " has no env-sim (the cluster has ", env_sim_addresses().size(),
-        "; EnvSimCount() resolves them)"));
+  std::string address;
+  {
+    absl::MutexLock lock(&mu_);
+    if (config.env_id >= env_addresses_.size()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "env_id ", config.env_id, " has no env-sim (the cluster has ", env_addresses_.size(),
+          "; EnvSimCount() resolves them)"));
+    }
+    address = env_addresses_[config.env_id];
+    // Recorded first, so StopRun releases it whatever the calls return.
+    runs_[config.run_id].env_sims[config.env_id] = address;
   }
-  const std::string address = env_sim_addresses()[config.env_id];
+  envsim::EnvSim::Stub* stub = StubFor(address);
   envsim::ConfigureRequest configure;
   *configure.mutable_config() = ToEnvSimConfig(config);
   envsim::ConfigureResponse configured;
@@ -238,18 +252,17 @@ absl::Status RemoteClusterControl::StartEnvSim(const EnvSimRunConfig& config) {
   start.set_run_id(config.run_id);
   start.set_env_id(config.env_id);
   envsim::StartResponse started;
-  COSAFE_RETURN_IF_ERROR(
-      FromGrpcStatus(stub->Start(ContextWithDeadline(options_.call_deadline_ms).get(), start,
-                                 &started),
-                     absl::StrCat("EnvSim.Start at ", address)));
-  absl::MutexLock lock(&mu_);
-  runs_[config.run_id].env_ids.push_back(config.env_id);
-  return absl::OkStatus();
+  return FromGrpcStatus(
+      stub->Start(ContextWithDeadline(options_.call_deadline_ms).get(), start, &started),
+      absl::StrCat("EnvSim.Start at ", address));
 }
 
 void RemoteClusterControl::StopRun(const std::string& run_id) {
   RunState run;
   {
+    // Under check_mu_: a watchdog check in progress finishes first, and
+    // none reconfigures this run afterwards.
+    absl::MutexLock check(&check_mu_);
     absl::MutexLock lock(&mu_);
     auto it = runs_.find(run_id);
     if (it == runs_.end()) return;
@@ -258,18 +271,23 @@ void RemoteClusterControl::StopRun(const std::string& run_id) {
   }
   const auto log_error = [&](const grpc::Status& s, absl::string_view what) {
     if (!s.ok() && s.error_code() != grpc::StatusCode::UNIMPLEMENTED) {
-      COSAFE_LOG_WARN("remote cluster: run {}: {}: {}", run_id, std::string(what), s.error_message());
+      COSAFE_LOG_WARN("remote cluster: run {}: {}: {}", run_id, std::string(what),
+                      s.error_message());
     }
   };
-  for (uint32_t k : run.env_ids) {
-    envsim::EnvSim::Stub* stub = EnvStub(k);
-    if (stub == nullptr) continue;
+  for (const auto& [k, address] : run.env_sims) {
+    envsim::EnvSim::Stub* stub = StubFor(address);
     envsim::StopRequest stop;
     stop.set_run_id(run_id);
     stop.set_env_id(k);
     envsim::StopResponse stopped;
-    log_error(stub->Stop(ContextWithDeadline(options_.call_deadline_ms).get(), stop, &stopped),
-              "EnvSim.Stop");
+    const grpc::Status s =
+        stub->Stop(ContextWithDeadline(options_.call_deadline_ms).get(), stop, &stopped);
+    log_error(s, "EnvSim.Stop");
+    if (s.ok()) {
+      COSAFE_LOG_INFO("remote cluster: run {}: env-sim env_id {} at {} stepped {} transitions",
+                      run_id, k, address, stopped.stats().transitions());
+    }
     envsim::ReleaseRequest release;
     release.set_run_id(run_id);
     release.set_env_id(k);
@@ -295,16 +313,14 @@ void RemoteClusterControl::StopRun(const std::string& run_id) {
 }
 
 int64_t RemoteClusterControl::EnvTransitions(const std::string& run_id,
-                                             const std::vector<uint32_t>& env_ids) {
+                                             const std::map<uint32_t, std::string>& env_sims) {
   int64_t transitions = 0;
-  for (uint32_t k : env_ids) {
-    envsim::EnvSim::Stub* stub = EnvStub(k);
-    if (stub == nullptr) continue;
+  for (const auto& [k, address] : env_sims) {
     envsim::GetStatsRequest r;
     r.set_run_id(run_id);
     r.set_env_id(k);
     envsim::EnvSimStats out;
-    if (stub->GetStats(ContextWithDeadline(options_.call_deadline_ms).get(), r, &out).ok()) {
+    if (StubFor(address)->GetStats(ContextWithDeadline(1000).get(), r, &out).ok()) {
       transitions += out.transitions();
     }
   }
@@ -313,16 +329,15 @@ int64_t RemoteClusterControl::EnvTransitions(const std::string& run_id,
 
 RunServiceStats RemoteClusterControl::Stats(const std::string& run_id) {
   RunServiceStats s;
-  std::vector<uint32_t> env_ids;
+  std::map<uint32_t, std::string> env_sims;
   {
     absl::MutexLock lock(&mu_);
     auto it = runs_.find(run_id);
     if (it == runs_.end()) return s;
-    env_ids = it->second.env_ids;
+    env_sims = it->second.env_sims;
   }
-  for (uint32_t k : env_ids) {
-    envsim::EnvSim::Stub* stub = EnvStub(k);
-    if (stub == nullptr) continue;
+  for (const auto& [k, address] : env_sims) {
+    envsim::EnvSim::Stub* stub = StubFor(address);
     envsim::GetStatsRequest r;
     r.set_run_id(run_id);
     r.set_env_id(k);
@@ -366,6 +381,7 @@ void RemoteClusterControl::WatchdogLoop() {
 }
 
 void RemoteClusterControl::CheckRun(const std::string& run_id) {
+  absl::MutexLock check(&check_mu_);  // StopRun waits for this check
   RunState run;
   {
     absl::MutexLock lock(&mu_);
@@ -381,7 +397,7 @@ void RemoteClusterControl::CheckRun(const std::string& run_id) {
     if (s.error_code() == grpc::StatusCode::NOT_FOUND) {
       policy::ConfigureRequest again;
       *again.mutable_config() = run.policy;
-      const int64_t done = EnvTransitions(run_id, run.env_ids);
+      const int64_t done = EnvTransitions(run_id, run.env_sims);
       again.mutable_config()->set_random_steps(
           std::max<int64_t>(0, run.policy.random_steps() - done));
       policy::ConfigureResponse response;

@@ -53,8 +53,9 @@ struct RemoteClusterOptions {
 
 absl::Status ValidateRemoteClusterOptions(const RemoteClusterOptions& options);
 
-// Resolves HOST:PORT to one "ADDRESS:PORT" per address of HOST (IPv4 and
-// IPv6, sorted, duplicates removed; an IP literal resolves to itself).
+// Resolves HOST:PORT to one "ADDRESS:PORT" per IPv4 address of HOST (sorted,
+// duplicates removed; an IP literal resolves to itself; the services listen
+// on IPv4).
 // InvalidArgument for a malformed address, NotFound when HOST does not
 // resolve.
 absl::StatusOr<std::vector<std::string>> ResolveAll(const std::string& host_port);
@@ -64,8 +65,9 @@ class RemoteClusterControl final : public ClusterControl {
   static absl::StatusOr<std::unique_ptr<RemoteClusterControl>> Create(RemoteClusterOptions options);
   ~RemoteClusterControl() override;
 
-  // Waits until every service answers its health check (or `timeout_ms`
-  // passes: Unavailable naming the first service that did not).
+  // Waits until every service answers a control call (GetStats of no run:
+  // any answer but UNAVAILABLE / DEADLINE_EXCEEDED), or `timeout_ms`
+  // passes: Unavailable naming the first service that did not.
   absl::Status WaitUntilReachable(int64_t timeout_ms);
 
   absl::Status StartPolicyServer(const PolicyRunConfig& config) override;
@@ -86,21 +88,25 @@ class RemoteClusterControl final : public ClusterControl {
     bool has_policy = false;
     ::cosafe::safetyfilter::v1::SafetyFilterConfig filter;
     bool has_filter = false;
-    std::vector<uint32_t> env_ids;  // started env-sims (index into env_stubs_)
+    std::map<uint32_t, std::string> env_sims;  // env_id -> address, fixed when started
   };
   explicit RemoteClusterControl(RemoteClusterOptions options);
   void WatchdogLoop();
   void CheckRun(const std::string& run_id);
-  ::cosafe::envsim::v1::EnvSim::Stub* EnvStub(uint32_t env_id) const;
-  int64_t EnvTransitions(const std::string& run_id, const std::vector<uint32_t>& env_ids);
+  // The (cached) stub of the env-sim at `address`; stubs live as long as
+  // the cluster.
+  ::cosafe::envsim::v1::EnvSim::Stub* StubFor(const std::string& address) const;
+  int64_t EnvTransitions(const std::string& run_id,
+                         const std::map<uint32_t, std::string>& env_sims);
 
   RemoteClusterOptions options_;
   std::unique_ptr<::cosafe::policy::v1::PolicyServer::Stub> policy_;
   std::unique_ptr<::cosafe::safetyfilter::v1::SafetyFilter::Stub> filter_;
 
+  absl::Mutex check_mu_;  // held by a watchdog check, and by StopRun while it removes a run
   mutable absl::Mutex mu_;
   mutable std::vector<std::string> env_addresses_ ABSL_GUARDED_BY(mu_);
-  mutable std::map<std::string, std::shared_ptr<::cosafe::envsim::v1::EnvSim::Stub>> env_stubs_
+  mutable std::map<std::string, std::unique_ptr<::cosafe::envsim::v1::EnvSim::Stub>> env_stubs_
       ABSL_GUARDED_BY(mu_);
   std::map<std::string, RunState> runs_ ABSL_GUARDED_BY(mu_);
 

@@ -1,11 +1,13 @@
 #include "services/learner/learner_service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "libs/experiment/algorithm_factory.h"
@@ -180,8 +182,9 @@ constexpr uint64_t kEnvShardSeedStream = 31;
 // needs times its instances.
 absl::StatusOr<TransitionJoiner> StartEnvSims(ClusterControl* cluster, const EnvSimRunConfig& base,
                                               int num_envs) {
+  // More env-sims than instances: the extra ones stay idle for this run.
   COSAFE_ASSIGN_OR_RETURN(const std::vector<int> shards,
-                          SplitEnvs(num_envs, cluster->EnvSimCount()));
+                          SplitEnvs(num_envs, std::min(cluster->EnvSimCount(), num_envs)));
   const int64_t vector_steps = (base.max_transitions + num_envs - 1) / num_envs;
   for (size_t k = 0; k < shards.size(); ++k) {
     EnvSimRunConfig env = base;
@@ -199,13 +202,18 @@ absl::StatusOr<TransitionJoiner> StartEnvSims(ClusterControl* cluster, const Env
 absl::StatusOr<transport::TransitionBatch> NextTransition(
     transport::Subscriber<transport::TransitionBatch>& sub, TransitionJoiner& joiner,
     absl::Duration timeout, int64_t steps) {
+  // The timeout counts from the last joined step: one shard that stopped
+  // cannot hide behind the others' batches.
+  const absl::Time deadline = absl::Now() + timeout;
   for (;;) {
     if (std::optional<transport::TransitionBatch> joined = joiner.Pop()) return *std::move(joined);
-    std::optional<transport::TransitionBatch> t = sub.Take(timeout);
+    std::optional<transport::TransitionBatch> t =
+        sub.Take(std::max(deadline - absl::Now(), absl::ZeroDuration()));
     if (!t.has_value()) {
-      return absl::DeadlineExceededError(absl::StrCat("no transition from env-sim for ",
-                                                      absl::FormatDuration(timeout),
-                                                      " (at env step ", steps, ")"));
+      return absl::DeadlineExceededError(absl::StrCat(
+          "no transition from env-sim", joiner.num_shards() > 1 ? " env_id " : "",
+          joiner.num_shards() > 1 ? absl::StrCat(joiner.lagging_shard()) : "", " for ",
+          absl::FormatDuration(timeout), " (at env step ", steps, ")"));
     }
     COSAFE_RETURN_IF_ERROR(joiner.Push(*std::move(t)));
   }

@@ -61,6 +61,14 @@ absl::Status TransitionJoiner::Push(transport::TransitionBatch batch) {
                                                    batch.step, " has ", batch.num_envs(),
                                                    " envs, expected ", shard_envs_[k]));
   }
+  if (obs_dim_ < 0) {
+    obs_dim_ = batch.obs_dim();
+    act_dim_ = batch.act_dim();
+  } else if (batch.obs_dim() != obs_dim_ || batch.act_dim() != act_dim_) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "transition of env_id ", k, " step ", batch.step, " has obs_dim ", batch.obs_dim(),
+        " and act_dim ", batch.act_dim(), "; the run's are ", obs_dim_, " and ", act_dim_));
+  }
   if (batch.step != next_push_step_[k]) {
     return absl::DataLossError(absl::StrCat("transition of env_id ", k, " step ", batch.step,
                                             " arrived, expected step ", next_push_step_[k],
@@ -73,6 +81,14 @@ absl::Status TransitionJoiner::Push(transport::TransitionBatch batch) {
   ++next_push_step_[k];
   pending_[k].push_back(std::move(batch));
   return absl::OkStatus();
+}
+
+uint32_t TransitionJoiner::lagging_shard() const {
+  size_t lagging = 0;
+  for (size_t k = 1; k < next_push_step_.size(); ++k) {
+    if (next_push_step_[k] < next_push_step_[lagging]) lagging = k;
+  }
+  return static_cast<uint32_t>(lagging);
 }
 
 std::optional<transport::TransitionBatch> TransitionJoiner::Pop() {

@@ -29,14 +29,16 @@ class TransitionJoiner {
   static absl::StatusOr<TransitionJoiner> Create(std::vector<int> shard_envs,
                                                  int max_pending_per_shard = 4096);
 
-  // Queues a batch. InvalidArgument for an env_id out of range or a wrong
-  // number of instances; DataLoss for a step out of order;
+  // Queues a batch. InvalidArgument for an env_id out of range, a wrong
+  // number of instances, or obs/action sizes unlike the first batch's; DataLoss for a step out of order;
   // ResourceExhausted when a shard is too far ahead.
   absl::Status Push(transport::TransitionBatch batch);
   // The next joined step, once every shard's batch for it arrived.
   std::optional<transport::TransitionBatch> Pop();
 
   int num_envs() const { return total_envs_; }
+  // The env_id with the fewest batches received (the one a join waits for).
+  uint32_t lagging_shard() const;
   int num_shards() const { return static_cast<int>(shard_envs_.size()); }
 
  private:
@@ -48,6 +50,8 @@ class TransitionJoiner {
   std::vector<uint64_t> next_push_step_;                     // per shard
   std::vector<std::deque<transport::TransitionBatch>> pending_;  // per shard
   uint64_t next_pop_step_ = 0;
+  int obs_dim_ = -1;  // of the first batch; every shard must match
+  int act_dim_ = -1;
 };
 
 // Splits `num_envs` instances over `shards` env-sims as evenly as possible

@@ -118,7 +118,13 @@ absl::Status PolicyServerGrpcHost::DoConfigure(const pv1::ConfigureRequest& requ
   // The old server stops answering before the new one starts, so no batch
   // is answered twice.
   if (old != nullptr) old->service->Stop();
-  COSAFE_RETURN_IF_ERROR(run->service->Start());
+  if (absl::Status started = run->service->Start(); !started.ok()) {
+    // Nothing half-configured stays behind: the run is not served.
+    absl::MutexLock lock(&mu_);
+    auto it = runs_.find(config.run_id());
+    if (it != runs_.end() && it->second == run) runs_.erase(it);
+    return started;
+  }
   response->set_obs_dim(run->obs_dim);
   response->set_act_dim(run->act_dim);
   return absl::OkStatus();

@@ -20,6 +20,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -159,11 +160,15 @@ TEST_F(DistributedClusterTest, MixedVendorsTwoEnvSimsStoreWhatEmbeddedStores) {
   EXPECT_EQ(show.exit_code, 0) << show.output;
   EXPECT_THAT(show.output, HasSubstr("eval/filtered/safety_rate"));
 
-  // Both env-sims stepped the run.
+  // Both env-sims stepped the run: the learner logs each one's transitions
+  // when it stops the run (3000 steps of 4 envs split 2 + 2).
   const std::string learner_log = Log("learner");
   EXPECT_THAT(learner_log, HasSubstr("2 env-sim(s)"));
-  for (const char* name : {"env-sim-0", "env-sim-1"}) {
-    EXPECT_THAT(Log(name), HasSubstr("listening on")) << name;
+  for (int k = 0; k < 2; ++k) {
+    const std::regex stepped("env_id " + std::to_string(k) + " at [0-9.:]+ stepped ([0-9]+) transitions");
+    std::smatch m;
+    ASSERT_TRUE(std::regex_search(learner_log, m, stepped)) << learner_log;
+    EXPECT_GE(std::stoll(m[1].str()), 1500) << "env_id " << k;
   }
 }
 

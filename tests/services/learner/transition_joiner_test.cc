@@ -27,6 +27,8 @@ transport::TransitionBatch Batch(uint32_t k, uint64_t step, int n) {
     b.signed_distance(c) = v / 4;
     b.terminated[static_cast<size_t>(c)] = (c + k) % 2;
     b.unsafe[static_cast<size_t>(c)] = k == 1;
+    b.truncated[static_cast<size_t>(c)] = (c + k + 1) % 2;
+    b.intervened[static_cast<size_t>(c)] = static_cast<uint8_t>(c % 2);
   }
   return b;
 }
@@ -84,6 +86,8 @@ TEST(TransitionJoinerTest, JoinsShardsInEnvIdOrderWhenEveryShardArrived) {
       EXPECT_EQ(out->signed_distance(c), ref.signed_distance(rc));
       EXPECT_EQ(out->terminated[c], ref.terminated[rc]);
       EXPECT_EQ(out->unsafe[c], ref.unsafe[rc]);
+      EXPECT_EQ(out->truncated[c], ref.truncated[rc]);
+      EXPECT_EQ(out->intervened[c], ref.intervened[rc]);
     }
     EXPECT_EQ(out->policy_version, 10u);  // the oldest of the shards'
     EXPECT_TRUE(out->Validate().ok()) << out->Validate();
@@ -103,6 +107,12 @@ TEST(TransitionJoinerTest, RefusesGapsWrongShapesAndUnknownShards) {
   ASSERT_TRUE(j->Push(Batch(0, 0, 2)).ok());
   ASSERT_TRUE(j->Push(Batch(0, 1, 2)).ok());
   EXPECT_EQ(j->Push(Batch(0, 2, 2)).code(), absl::StatusCode::kResourceExhausted);
+  transport::TransitionBatch wide = Batch(1, 0, 2);
+  wide.Resize(2, 3, 1);  // obs_dim 3, unlike shard 0's 2
+  const absl::Status shape = j->Push(wide);
+  EXPECT_EQ(shape.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(shape.message().find("obs_dim 3"), std::string::npos) << shape;
+  EXPECT_EQ(j->lagging_shard(), 1u);
   EXPECT_EQ(TransitionJoiner::Create({}).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(TransitionJoiner::Create({1, 0}).status().code(), absl::StatusCode::kInvalidArgument);
 }
