@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <system_error>
@@ -244,6 +245,11 @@ absl::StatusOr<dds::DomainParticipantQos> EffectiveParticipantQos(const BusOptio
   return qos;
 }
 
+int KeepAllWriterHistory(int max_queue) {
+  return std::min(max_queue, std::numeric_limits<int>::max() / kKeepAllWriterHistoryFactor) *
+         kKeepAllWriterHistoryFactor;
+}
+
 bool ReaderBlocksWriter(const QosProfile& reader) {
   return reader.reliability == Reliability::kReliable && reader.history == HistoryKind::kKeepAll;
 }
@@ -263,7 +269,7 @@ dds::DataWriterQos WriterQos(const QosProfile& q) {
     SetLimits(w.resource_limits(), /*per_instance=*/q.depth);
   } else {
     w.history().kind = dds::KEEP_ALL_HISTORY_QOS;
-    SetLimits(w.resource_limits(), /*per_instance=*/q.max_queue);
+    SetLimits(w.resource_limits(), /*per_instance=*/KeepAllWriterHistory(q.max_queue));
   }
   w.publish_mode().kind = dds::SYNCHRONOUS_PUBLISH_MODE;
   w.data_sharing().off();

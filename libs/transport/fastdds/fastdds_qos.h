@@ -23,12 +23,13 @@
 //                   Publish within one slice (bus.h shutdown rules).
 //   durability   -> VOLATILE / TRANSIENT_LOCAL.
 //   history      -> writer: KEEP_LAST(depth) or KEEP_ALL; resource limits
-//                   per instance only (depth, or max_queue for keep-all),
-//                   any number of instances: Fast DDS 2.9 keeps an instance
+//                   per instance only (depth, or KeepAllWriterHistory(
+//                   max_queue) for keep-all, see below), any number of
+//                   instances: Fast DDS 2.9 keeps an instance
 //                   slot busy while it holds acknowledged samples, so a
 //                   finite max_instances would block the next key forever.
 //                   A transient-local writer therefore keeps depth (keep-
-//                   last) or max_queue (keep-all) samples PER INSTANCE for
+//                   last) or 2 x max_queue (keep-all) samples PER INSTANCE for
 //                   late joiners (inproc caps the total at max_queue).
 //                   reader: a reliable keep-all reader is KEEP_ALL with
 //                   max_queue samples per instance: when full it stops
@@ -37,10 +38,30 @@
 //                   back-pressures, so its DDS history is unbounded and the
 //                   backend's own queue applies keep-last / drop rules and
 //                   counts what it discards.
+//   Keep-all writer and acknowledgements: a Fast DDS 2.9 writer keeps a
+//   sample until every reliable reader acknowledged it, and readers
+//   acknowledge only in answer to a heartbeat. With unlimited max_samples
+//   (required by unlimited instances) its RTPS history is never "full", so
+//   it piggybacks no heartbeat on the data (only every send-buffer-size
+//   bytes, 4 MB here): acks come once per periodic heartbeat. With a writer
+//   history of max_queue and a 5 ms heartbeat, any topic faster than
+//   max_queue / 5 ms (3.2 kHz for "command") filled it and write blocked
+//   until the next heartbeat's ack: 1-5 ms stalls on 5-10 % of the
+//   distributed loop's steps (docs/BENCHMARKS.md, cosafe-loop-bench). Now
+//   the writer holds kKeepAllWriterHistoryFactor x max_queue samples and
+//   heartbeats every kHeartbeatPeriod, i.e. up to 16 kHz for "command"
+//   before a write waits on an ack. Back-pressure still comes from the
+//   reader (its history of max_queue stops acknowledging when full), so a
+//   publisher facing a full reader blocks after at most 3 x max_queue
+//   samples (the contract only bounds that from below). A much larger
+//   writer history is worse: under sustained back-pressure the reader then
+//   rejects most samples and each waits a heartbeat for its repair (a
+//   256-sample slack cut a saturated 64-queue stream from ~12,000 to ~430
+//   samples/s). The heartbeat runs only while samples are unacknowledged.
 //   Data sharing off, XCDR1 (Fast DDS 2.9 speaks nothing else), payload
 //   memory PREALLOCATED_WITH_REALLOC (sequences are unbounded), writer
-//   heartbeat kHeartbeatPeriod (a back-pressured writer recovers within one
-//   heartbeat once the reader has room again).
+//   heartbeat kHeartbeatPeriod (also: a back-pressured writer recovers
+//   within one heartbeat once the reader has room again).
 #pragma once
 
 #include <string>
@@ -61,7 +82,10 @@ namespace cosafe::transport::fastdds_backend {
 inline constexpr char kFastDdsParticipantProfile[] = "cosafe_participant";
 // Longest single DataWriter::write wait; Publish loops over slices.
 inline constexpr absl::Duration kPublishSlice = absl::Milliseconds(20);
-inline constexpr absl::Duration kHeartbeatPeriod = absl::Milliseconds(5);
+inline constexpr absl::Duration kHeartbeatPeriod = absl::Milliseconds(2);
+// A keep-all writer's history is this many times max_queue (see "Keep-all
+// writer and acknowledgements" above).
+inline constexpr int kKeepAllWriterHistoryFactor = 2;
 // Participants per domain on one host reachable by the initial-peer
 // announcements (participant ids 0..31).
 inline constexpr uint32_t kMaxInitialPeersRange = 32;
@@ -94,6 +118,10 @@ absl::Status CheckEnvironment();
 // profile file, named options.participant_name, always checked.
 absl::StatusOr<eprosima::fastdds::dds::DomainParticipantQos> EffectiveParticipantQos(
     const BusOptions& options);
+
+// Per-instance history of a keep-all writer: kKeepAllWriterHistoryFactor x
+// max_queue (saturating).
+int KeepAllWriterHistory(int max_queue);
 
 // True for a reader that back-pressures a reliable writer (reliable keep-all).
 bool ReaderBlocksWriter(const QosProfile& reader);

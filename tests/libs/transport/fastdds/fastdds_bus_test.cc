@@ -346,7 +346,11 @@ TEST(FastDdsQos, MapsEveryProfileField) {
   EXPECT_EQ(w.reliability().kind, dds::RELIABLE_RELIABILITY_QOS);
   EXPECT_EQ(w.durability().kind, dds::VOLATILE_DURABILITY_QOS);
   EXPECT_EQ(w.history().kind, dds::KEEP_ALL_HISTORY_QOS);
-  EXPECT_EQ(w.resource_limits().max_samples_per_instance, batch.max_queue);
+  // Room for the samples whose acks are one heartbeat away (fastdds_qos.h).
+  EXPECT_EQ(w.resource_limits().max_samples_per_instance, 2 * batch.max_queue);
+  EXPECT_EQ(fb::KeepAllWriterHistory(std::numeric_limits<int>::max()),
+            std::numeric_limits<int>::max() / 2 * 2);  // saturates, no overflow
+  EXPECT_EQ(w.reliable_writer_qos().times.heartbeatPeriod.to_ns(), 2'000'000);
   EXPECT_EQ(w.resource_limits().max_instances, 0);  // unlimited keys
   EXPECT_EQ(w.resource_limits().max_samples, 0);
   EXPECT_EQ(w.reliability().max_blocking_time.to_ns(), absl::ToInt64Nanoseconds(fb::kPublishSlice));
@@ -753,6 +757,61 @@ TEST(FastDdsTwoBuses, RoundTripLatencyAndThroughput) {
   std::printf("[ measured ] reliable keep-all stream (max_queue 64): %.0f samples/s\n", rate);
   RecordProperty("samples_per_s", std::to_string(rate));
   EXPECT_EQ(received, kN);
+}
+
+// A ping-pong on the "command" QoS (reliable keep-all, max_queue 16) as
+// fast as two buses go (~5-10 kHz). Readers acknowledge only on a
+// heartbeat, so with a 16-sample writer history and 5 ms heartbeats the
+// history filled every few milliseconds and the next write waited up to
+// 5 ms for an ack (~5 % of rounds took >= 2 ms). With the writer history
+// and heartbeat of fastdds_qos.h no round waits on an ack.
+TEST(FastDdsTwoBuses, FastPingPongOnCommandQosNeverWaitsForAcks) {
+  BusPair p = MakePair(231);
+  ASSERT_TRUE(p.a && p.b);
+  auto ping = p.a->CreatePublisher<ObservationBatch>("ping_cmd", "command");
+  auto ping_sub = p.b->CreateSubscriber<ObservationBatch>("ping_cmd", "command");
+  auto pong = p.b->CreatePublisher<ObservationBatch>("pong_cmd", "command");
+  auto pong_sub = p.a->CreateSubscriber<ObservationBatch>("pong_cmd", "command");
+  ASSERT_TRUE(ping.ok() && ping_sub.ok() && pong.ok() && pong_sub.ok());
+  ASSERT_TRUE(WaitFor(
+      [&] { return (*ping)->matched_subscribers() == 1 && (*pong)->matched_subscribers() == 1; }));
+  std::atomic<bool> done{false};
+  std::thread echo([&] {
+    while (!done.load()) {
+      std::optional<ObservationBatch> b = (*ping_sub)->Take(absl::Milliseconds(100));
+      if (b) {
+        EXPECT_TRUE((*pong)->Publish(*b).ok());
+      }
+    }
+  });
+  constexpr int kRounds = 2000;
+  constexpr absl::Duration kSlow = absl::Milliseconds(2);
+  int slow = 0;
+  std::vector<double> us;
+  ObservationBatch b = MakeObs(0, 4, 3);
+  for (int i = 0; i < kRounds; ++i) {
+    b.step = static_cast<uint64_t>(i);
+    const absl::Time t0 = absl::Now();
+    ASSERT_TRUE((*ping)->Publish(b).ok());
+    std::optional<ObservationBatch> back = (*pong_sub)->Take(absl::Seconds(5));
+    ASSERT_TRUE(back.has_value());
+    ASSERT_EQ(back->step, b.step);
+    const absl::Duration rtt = absl::Now() - t0;
+    us.push_back(absl::ToDoubleMicroseconds(rtt));
+    if (rtt >= kSlow) ++slow;
+  }
+  done = true;
+  echo.join();
+  std::sort(us.begin(), us.end());
+  std::printf(
+      "[ measured ] ping-pong on \"command\": median %.0f us, p99 %.0f us, %d of %d rounds "
+      ">= 2 ms\n",
+      us[us.size() / 2], us[us.size() * 99 / 100], slow, kRounds);
+  // Scheduling noise on a loaded machine makes a few slow rounds; waiting
+  // on acks made ~100.
+  EXPECT_LT(slow, kRounds / 100);
+  EXPECT_EQ((*ping)->stats().timeouts, 0u);
+  EXPECT_EQ((*pong)->stats().timeouts, 0u);
 }
 
 TEST(FastDdsTwoBuses, KeepAllWriterInterleavingManyInstancesDeliversAll) {
