@@ -6,6 +6,7 @@
 #include <limits>
 #include <utility>
 
+#include "absl/cleanup/cleanup.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "libs/core/logging.h"
@@ -615,7 +616,11 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   COSAFE_ASSIGN_OR_RETURN(auto policy_pub, bus_->CreatePublisher<transport::PolicyUpdate>(
                                                transport::kPolicyUpdateTopic, "policy"));
   uint64_t version = 0;
+  double publish_seconds = 0.0;  // inside PolicyUpdate publishes (pipeline diagnostics)
+  double wait_seconds = 0.0;     // waiting for the next joined transition
   const auto publish_policies = [&]() -> absl::Status {
+    const Clock::time_point publish_start = Clock::now();
+    const absl::Cleanup count = [&] { publish_seconds += SecondsSince(publish_start); };
     ++version;
     COSAFE_ASSIGN_OR_RETURN(auto task_update, MakePolicyUpdate(trainer->task(), run_id, "task",
                                                                version, trainer->steps()));
@@ -678,9 +683,11 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   Report(run, progress_now("train"));
   while (trainer->steps() < opts.total_steps) {
     if (run.cancel) return absl::CancelledError("cancelled during training");
+    const Clock::time_point wait_start = Clock::now();
     COSAFE_ASSIGN_OR_RETURN(
         std::optional<transport::TransitionBatch> t,
         NextTransition(*transitions, joiner, options_.transition_timeout, trainer->steps()));
+    wait_seconds += SecondsSince(wait_start);
     COSAFE_RETURN_IF_ERROR(feed.Accept(*t, trainer->steps() + t->num_envs()));
     COSAFE_RETURN_IF_ERROR(trainer->ObserveVecStep(t->obs, t->action, feed.result()));
     if (trainer->vector_steps() % options_.policy_sync_every == 0) {
@@ -770,6 +777,8 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   points.Add("train/unsafe_states_fed", step, static_cast<double>(result.unsafe_states_fed));
   points.Add("train/safety_transitions", step, static_cast<double>(result.safety_transitions));
   points.Add("time/train_seconds", step, result.train_seconds);
+  points.Add("time/policy_publish_seconds", step, publish_seconds);
+  points.Add("time/transition_wait_seconds", step, wait_seconds);
   points.Add("time/alg1_seconds", step, result.alg1_seconds);
   points.Add("time/eval_seconds", step, result.eval_seconds);
   points.Add("time/total_seconds", step, SecondsSince(start));
