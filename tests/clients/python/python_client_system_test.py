@@ -9,10 +9,12 @@ through the MetricsStore API; bad input and unknown runs are clear errors.
 import argparse
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
 import tempfile
+import time
 import unittest
 
 import grpc
@@ -22,12 +24,18 @@ from cosafe_client import CosafeClient, CosafeError
 ARGS = None
 
 
-def start(cmd):
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+def start(cmd, timeout_s=30.0):
+    # Unbuffered bytes: readline reads no further than the line, so select()
+    # sees every line still to come.
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, bufsize=0)
     banner, match = "", None
+    deadline = time.monotonic() + timeout_s
     for _ in range(5):  # the banner naming the bound address is among the first lines
-        banner = proc.stdout.readline()
-        match = re.search(r"serving .* on 127\.0\.0\.1:(\d+)", banner)
+        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+        if not ready:
+            break  # no line in time: fail below instead of hanging
+        banner = proc.stdout.readline().decode(errors="replace")
+        match = re.search(r"(?:serving .* on|listening on) 127\.0\.0\.1:(\d+)", banner)
         if match or not banner:
             break
     if not match:
