@@ -1,5 +1,6 @@
 #include "services/cluster/distributed_learner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <thread>
 #include <utility>
@@ -44,11 +45,13 @@ absl::StatusOr<std::unique_ptr<DistributedLearner>> DistributedLearner::Create(
 
 DistributedLearner::~DistributedLearner() { Stop(); }
 
-absl::Status DistributedLearner::Start() {
+absl::Status DistributedLearner::Start(const std::function<bool()>& stop_requested) {
   const auto until = std::chrono::steady_clock::now() +
                      std::chrono::milliseconds(options_.reachable_timeout_ms);
+  const auto stopping = [&] { return stop_requested && stop_requested(); };
   // The metrics store: any answer but UNAVAILABLE / DEADLINE_EXCEEDED.
   for (;;) {
+    if (stopping()) return absl::CancelledError("stopped while waiting for the metrics store");
     const absl::StatusOr<std::vector<store::ExperimentRecord>> e = reader_->ListExperiments();
     if (e.ok() || (!absl::IsUnavailable(e.status()) && !absl::IsDeadlineExceeded(e.status()))) {
       break;
@@ -59,10 +62,16 @@ absl::Status DistributedLearner::Start() {
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
-  const int64_t left = std::chrono::duration_cast<std::chrono::milliseconds>(
-                           until - std::chrono::steady_clock::now())
-                           .count();
-  COSAFE_RETURN_IF_ERROR(cluster_->WaitUntilReachable(std::max<int64_t>(left, 1)));
+  // The services, in slices so that a stop request is seen.
+  for (;;) {
+    if (stopping()) return absl::CancelledError("stopped while waiting for the services");
+    const int64_t left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                             until - std::chrono::steady_clock::now())
+                             .count();
+    const absl::Status reachable = cluster_->WaitUntilReachable(std::clamp<int64_t>(left, 1, 500));
+    if (reachable.ok()) break;
+    if (!absl::IsUnavailable(reachable) || left <= 500) return reachable;
+  }
   return learner_->Start();
 }
 

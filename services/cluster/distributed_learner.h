@@ -6,6 +6,7 @@
 // --policy-server ... --safety-filter ... --env-sim ...` runs one.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -37,8 +38,10 @@ class DistributedLearner {
   ~DistributedLearner();
 
   // Waits until the services and the metrics store answer, then starts
-  // the learner. Unavailable naming the first service that did not answer.
-  absl::Status Start();
+  // the learner. Unavailable naming the first service that did not answer;
+  // Cancelled as soon as `stop_requested` (optional, polled about every
+  // 100 ms) returns true, so a signal is not ignored while waiting.
+  absl::Status Start(const std::function<bool()>& stop_requested = nullptr);
   // Stops the learner (cancelling its run; the run's services are
   // released) and flushes the metrics. Idempotent.
   void Stop();

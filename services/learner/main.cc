@@ -101,7 +101,21 @@ int main(int argc, char** argv) {
     if (!bus.ok()) return Fail(bus.status());
     auto learner = DistributedLearner::Create(bus->get(), distributed);
     if (!learner.ok()) return Fail(learner.status());
-    if (absl::Status s = (*learner)->Start(); !s.ok()) return Fail(s);
+    // SIGINT/SIGTERM while waiting for the services stops at once (exit 0).
+    const auto signalled = [&signals] {
+      const timespec zero{0, 0};
+      return sigtimedwait(&signals, nullptr, &zero) > 0;
+    };
+    if (absl::Status s = (*learner)->Start(signalled); !s.ok()) {
+      (*learner)->Stop();
+      learner->reset();
+      (*bus)->Stop();
+      if (absl::IsCancelled(s)) {
+        std::printf("%s: stopped before the cluster was reachable\n", kBinary);
+        return 0;
+      }
+      return Fail(s);
+    }
     const int code =
         Serve(&(*learner)->learner(), &(*learner)->reader(), listen, signals,
               "distributed: transport " + common.transport + ", metrics store " +

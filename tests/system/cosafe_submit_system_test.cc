@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include <thread>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -103,6 +104,42 @@ TEST(CosafeSubmitSystemTest, SubmitAndWatchAgainstALearnerProcess) {
   EXPECT_EQ(down.exit_code, 1) << down.output;
   EXPECT_THAT(down.output, HasSubstr(server));
   EXPECT_LT(seconds, 10.0);
+}
+
+TEST(CosafeLearnerSystemTest, DistributedLearnerWaitingForItsServicesStopsAtOnceOnSigterm) {
+  // Nothing listens on these ports: the learner waits (up to --wait-ms)
+  // for its cluster; SIGTERM must end the wait at once, with exit code 0.
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  const pid_t learner = fork();
+  ASSERT_GE(learner, 0);
+  if (learner == 0) {
+    dup2(out[1], STDOUT_FILENO);
+    close(out[0]);
+    close(out[1]);
+    execl(COSAFE_LEARNER_BINARY, COSAFE_LEARNER_BINARY, "--listen", "127.0.0.1:0",
+          "--metrics-store", "127.0.0.1:9", "--policy-server", "127.0.0.1:9", "--safety-filter",
+          "127.0.0.1:9", "--env-sim", "127.0.0.1:9", "--wait-ms", "60000",
+          static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  const auto start = std::chrono::steady_clock::now();
+  ASSERT_EQ(kill(learner, SIGTERM), 0);
+  int status = 0;
+  ASSERT_EQ(waitpid(learner, &status, 0), learner);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::string output;
+  std::array<char, 512> buf{};
+  ssize_t n = 0;
+  while ((n = read(out[0], buf.data(), buf.size())) > 0) output.append(buf.data(), static_cast<size_t>(n));
+  close(out[0]);
+  std::fprintf(stderr, "learner after SIGTERM (%.2f s): %s\n", seconds, output.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  EXPECT_LT(seconds, 5.0);
+  EXPECT_THAT(output, HasSubstr("stopped before the cluster was reachable"));
 }
 
 }  // namespace
