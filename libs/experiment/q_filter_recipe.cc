@@ -685,6 +685,43 @@ absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions&
 
 // ---- FinishQFilterRecipe -------------------------------------------------------
 
+absl::StatusOr<safety::Eps2Result> SearchDoubleIntegratorEps2(
+    safety::SafetyCritic* critic, const sim::DoubleIntegrator1DOptions& env,
+    const safety::Alg1Options& alg1, const std::function<bool()>& cancelled) {
+  if (critic == nullptr) return absl::InvalidArgumentError("SearchDoubleIntegratorEps2: no critic");
+  StateAtTimeCritic critic_t0(critic, 0.0);
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> probe,
+                          sim::DoubleIntegrator1D::Create(env));
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> rollout_env,
+                          sim::DoubleIntegrator1D::Create(env));
+  Eigen::VectorXd r_obs, r_act;
+  sim::StepResult r_step;
+  const safety::RolloutFn rollout = [&](const Eigen::VectorXd& x) -> absl::StatusOr<int> {
+    if (cancelled && cancelled()) return absl::CancelledError("Alg. 1 search cancelled");
+    // A start in X_unsafe is not safe whatever happens next (the env only
+    // checks the states it steps into): length 0.
+    if (probe->SignedDistance(x[0], x[1]) <= 0.0) return 0;
+    COSAFE_RETURN_IF_ERROR(rollout_env->SetState(x, &r_obs));
+    int length = 0;
+    for (;;) {
+      critic->SafeAction(r_obs, &r_act);
+      COSAFE_RETURN_IF_ERROR(rollout_env->Step(r_act, &r_step));
+      ++length;
+      r_obs = r_step.observation;
+      if (r_step.terminated || r_step.truncated) break;
+    }
+    // An unsafe step at t = T (terminated and truncated together) is a
+    // failure too: report it as T - 1 so that only "survived" equals T_max.
+    return r_step.info.unsafe ? std::min(length, env.max_steps - 1)
+                              : std::max(length, env.max_steps);
+  };
+  const double eps_box = 1e-9;
+  const safety::SampleStartFn sample_start = safety::UniformBoxSampler(
+      Eigen::Vector2d(-env.safe_position + eps_box, -env.safe_velocity + eps_box),
+      Eigen::Vector2d(env.safe_position - eps_box, env.safe_velocity - eps_box));
+  return safety::SearchEps2(critic_t0, rollout, sample_start, alg1);
+}
+
 absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRecipeResult* out,
                                  const QFilterProgressCallback& callback) {
   COSAFE_RETURN_IF_ERROR(ValidateQFilterRecipeOptions(options));
@@ -723,41 +760,14 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
   // ---- 2. Alg. 1 at t = 0 ----------------------------------------------------
   const Clock::time_point alg1_start = Clock::now();
   StateAtTimeCritic critic_t0(critic.get(), 0.0);
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> rollout_env,
-                          sim::DoubleIntegrator1D::Create(env_opts));
-  Eigen::VectorXd r_obs, r_act;
-  sim::StepResult r_step;
-  const safety::RolloutFn rollout = [&](const Eigen::VectorXd& x) -> absl::StatusOr<int> {
-    // A start in X_unsafe is not safe whatever happens next (the env only
-    // checks the states it steps into): length 0.
-    if (probe->SignedDistance(x[0], x[1]) <= 0.0) return 0;
-    COSAFE_RETURN_IF_ERROR(rollout_env->SetState(x, &r_obs));
-    int length = 0;
-    for (;;) {
-      critic->SafeAction(r_obs, &r_act);
-      COSAFE_RETURN_IF_ERROR(rollout_env->Step(r_act, &r_step));
-      ++length;
-      r_obs = r_step.observation;
-      if (r_step.terminated || r_step.truncated) break;
-    }
-    // An unsafe step at t = T (terminated and truncated together) is a
-    // failure too: report it as T - 1 so that only "survived" equals T_max.
-    return r_step.info.unsafe ? std::min(length, env_opts.max_steps - 1)
-                              : std::max(length, env_opts.max_steps);
-  };
   safety::Alg1Options alg1 = options.alg1;
   alg1.t_max = env_opts.max_steps;
   alg1.seed = core::DeriveSeed(options.seed, kAlg1Stream);
   alg1.state_low = Eigen::Vector2d(-env_opts.max_position, -env_opts.max_velocity);
   alg1.state_high = Eigen::Vector2d(env_opts.max_position, env_opts.max_velocity);
-  const double eps_box = 1e-9;
-  const safety::SampleStartFn sample_start = safety::UniformBoxSampler(
-      Eigen::Vector2d(-env_opts.safe_position + eps_box, -env_opts.safe_velocity + eps_box),
-      Eigen::Vector2d(env_opts.safe_position - eps_box, env_opts.safe_velocity - eps_box));
   report("alg1", 0, alg1.restarts);
   if (options.run_alg1) {
-    COSAFE_ASSIGN_OR_RETURN(result.alg1,
-                            safety::SearchEps2(critic_t0, rollout, sample_start, alg1));
+    COSAFE_ASSIGN_OR_RETURN(result.alg1, SearchDoubleIntegratorEps2(critic.get(), env_opts, alg1));
   }
   result.alg1_seconds = SecondsSince(alg1_start);
   result.eps2 = std::isnan(options.eps2_override) ? result.alg1.eps2 : options.eps2_override;

@@ -386,6 +386,19 @@ class QFilterCoTrainer {
   int64_t unsafe_states_fed_ = 0;
 };
 
+// Alg. 1 (thesis §3.5.2, step 2 of the file comment) on the double
+// integrator: V(x) = max_u Q_safe([x, 0], u) (the critic at t = 0), each
+// rollout follows pi_safe from x until the episode ends (length 0 for a
+// start in X_unsafe; an unsafe last step counts as T - 1, so only a
+// survivor reaches T_max = env.max_steps), starts drawn uniformly inside
+// the analytic safe box. `alg1` is used as given (t_max, seed, state box
+// set by the caller). `cancelled` (optional) is polled before each rollout:
+// true ends the search with Cancelled. The recipe and the safety filter's
+// SearchEps2 both run this.
+absl::StatusOr<safety::Eps2Result> SearchDoubleIntegratorEps2(
+    safety::SafetyCritic* critic, const sim::DoubleIntegrator1DOptions& env,
+    const safety::Alg1Options& alg1, const std::function<bool()>& cancelled = nullptr);
+
 // Steps 2-4 of the file comment (Alg. 1, evaluation, Fig. 3.4) on the
 // trained agents in result->task_agent and result->safety_agent; the
 // training fields already in *result are kept. `callback` may be empty.

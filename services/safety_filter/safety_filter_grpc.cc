@@ -257,37 +257,11 @@ absl::Status SafetyFilterGrpcHost::DoSearchEps2(grpc::ServerContext* context,
   if (critic == nullptr) return absl::InternalError("critic_factory returned no critic");
 
   const Clock::time_point start = Clock::now();
-  experiment::StateAtTimeCritic critic_t0(critic.get(), 0.0);
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> probe,
-                          sim::DoubleIntegrator1D::Create(env_opts));
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> rollout_env,
-                          sim::DoubleIntegrator1D::Create(env_opts));
-  Eigen::VectorXd r_obs, r_act;
-  sim::StepResult r_step;
-  // The recipe's rollout (experiment::FinishQFilterRecipe, step 2).
-  const safety::RolloutFn rollout = [&](const Eigen::VectorXd& x) -> absl::StatusOr<int> {
-    if (context != nullptr && context->IsCancelled()) {
-      return absl::CancelledError("SearchEps2 cancelled by the client");
-    }
-    if (probe->SignedDistance(x[0], x[1]) <= 0.0) return 0;
-    COSAFE_RETURN_IF_ERROR(rollout_env->SetState(x, &r_obs));
-    int length = 0;
-    for (;;) {
-      critic->SafeAction(r_obs, &r_act);
-      COSAFE_RETURN_IF_ERROR(rollout_env->Step(r_act, &r_step));
-      ++length;
-      r_obs = r_step.observation;
-      if (r_step.terminated || r_step.truncated) break;
-    }
-    return r_step.info.unsafe ? std::min(length, env_opts.max_steps - 1)
-                              : std::max(length, env_opts.max_steps);
-  };
-  const double eps_box = 1e-9;
-  const safety::SampleStartFn sample_start = safety::UniformBoxSampler(
-      Eigen::Vector2d(-env_opts.safe_position + eps_box, -env_opts.safe_velocity + eps_box),
-      Eigen::Vector2d(env_opts.safe_position - eps_box, env_opts.safe_velocity - eps_box));
-  COSAFE_ASSIGN_OR_RETURN(const safety::Eps2Result result,
-                          safety::SearchEps2(critic_t0, rollout, sample_start, alg1));
+  COSAFE_ASSIGN_OR_RETURN(
+      const safety::Eps2Result result,
+      experiment::SearchDoubleIntegratorEps2(critic.get(), env_opts, alg1, [context] {
+        return context != nullptr && context->IsCancelled();
+      }));
   const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
 
   response->set_eps2(result.eps2);
