@@ -19,7 +19,8 @@ endif()
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/run_command.cc AND TARGET cosafe_report_command)
   add_executable(cosafe main.cc run_command.cc remote_commands.cc)
   target_link_libraries(cosafe PRIVATE cosafe::cli_lib cosafe_report_command
-    ${COSAFE_CLI_RUN_DEPS} cosafe::grpc_proto gRPC::grpc++ cosafe::store cosafe::core CLI11::CLI11)
+    ${COSAFE_CLI_RUN_DEPS} cosafe::grpc_proto cosafe::service_grpc gRPC::grpc++ cosafe::store
+    cosafe::core CLI11::CLI11)
   target_compile_definitions(cosafe PRIVATE COSAFE_VERSION="${PROJECT_VERSION}")
   cosafe_warnings(cosafe)
 else()

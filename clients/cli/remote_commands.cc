@@ -11,6 +11,7 @@
 #include "clients/cli/progress_bar.h"
 #include "grpcpp/grpcpp.h"
 #include "proto/cosafe/experiments/v1/experiments_service.grpc.pb.h"
+#include "services/common/grpc_server.h"
 
 namespace cosafe::cli {
 namespace {
@@ -21,12 +22,6 @@ std::shared_ptr<grpc::Channel> Channel(const std::string& server) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_ENABLE_HTTP_PROXY, 0);
   return grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), args);
-}
-
-absl::Status FromGrpc(const grpc::Status& s, absl::string_view what) {
-  if (s.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(s.error_code()),
-                      absl::StrCat(what, ": ", s.error_message()));
 }
 
 std::string PhaseLabel(pb::RunPhase phase) {
@@ -62,7 +57,7 @@ absl::Status SubmitCommand(const SubmitArgs& args, std::ostream& out) {
                        std::chrono::seconds(args.timeout_seconds));
   pb::SubmitResponse resp;
   const grpc::Status s = stub->Submit(&context, req, &resp);
-  if (!s.ok()) return FromGrpc(s, absl::StrCat("submit to ", args.server));
+  if (!s.ok()) return services::FromGrpcStatus(s, absl::StrCat("submit to ", args.server));
   if (args.validate_only) {
     out << "valid: " << resp.resolved_spec().name() << ", " << resp.seeds_size()
         << " run(s) would start\n";
@@ -120,7 +115,7 @@ absl::Status WatchCommand(const WatchArgs& args, std::ostream& out) {
   }
   if (bar != nullptr) bar->Finish();
   const grpc::Status s = reader->Finish();
-  if (!s.ok()) return FromGrpc(s, absl::StrCat("watch ", args.run_id, " at ", args.server));
+  if (!s.ok()) return services::FromGrpcStatus(s, absl::StrCat("watch ", args.run_id, " at ", args.server));
   const std::string status = ::cosafe::metrics::v1::RunStatus_Name(last.status());
   out << "run " << args.run_id << ": " << status
       << (last.message().empty() ? "" : absl::StrCat(" (", last.message(), ")")) << "\n";

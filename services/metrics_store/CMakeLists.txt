@@ -8,8 +8,8 @@
 if(TARGET cosafe::grpc_proto)
   cosafe_library(metrics_reader
     SOURCES metrics_reader.cc
-    DEPS cosafe::store cosafe::core cosafe::grpc_proto gRPC::grpc++ absl::status absl::statusor
-         absl::strings)
+    DEPS cosafe::store cosafe::core cosafe::grpc_proto cosafe::service_grpc gRPC::grpc++
+         absl::status absl::statusor absl::strings)
 endif()
 
 if(NOT TARGET cosafe::service_common)
@@ -24,7 +24,7 @@ cosafe_library(metrics_store_service
 cosafe_library(metrics_store_grpc
   SOURCES metrics_store_grpc.cc grpc_metrics_client.cc
   DEPS cosafe::metrics_store_service cosafe::store cosafe::core cosafe::grpc_proto
-       gRPC::grpc++ gRPC::grpc++_reflection absl::status absl::statusor absl::synchronization)
+       cosafe::service_grpc gRPC::grpc++ gRPC::grpc++_reflection absl::status absl::statusor absl::synchronization)
 
 find_package(CLI11 REQUIRED)
 add_executable(cosafe-metrics-store main.cc)

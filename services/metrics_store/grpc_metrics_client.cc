@@ -10,6 +10,7 @@
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "services/metrics_store/metrics_store_grpc.h"
+#include "services/common/grpc_server.h"
 
 namespace cosafe::services {
 namespace {
@@ -17,9 +18,7 @@ namespace {
 namespace pb = cosafe::metrics::v1;
 
 absl::Status FromGrpc(absl::string_view method, const grpc::Status& s) {
-  if (s.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(s.error_code()),
-                      absl::StrCat("metrics-store ", method, ": ", s.error_message()));
+  return FromGrpcStatus(s, absl::StrCat("metrics-store ", method));
 }
 
 pb::RunStatus ToProto(store::RunStatus s) {

@@ -9,6 +9,7 @@
 #include "grpcpp/grpcpp.h"
 #include "libs/core/status.h"
 #include "proto/cosafe/metrics/v1/metrics_service.grpc.pb.h"
+#include "services/common/grpc_server.h"
 
 namespace cosafe::services {
 
@@ -169,10 +170,7 @@ class GrpcMetricsReader::Impl {
 
   // The status with its gRPC code, naming the method and the server.
   absl::Status FromGrpc(absl::string_view method, const grpc::Status& s) const {
-    if (s.ok()) return absl::OkStatus();
-    return absl::Status(static_cast<absl::StatusCode>(s.error_code()),
-                        absl::StrCat("metrics-store ", method, " at ", target_, ": ",
-                                     s.error_message()));
+    return FromGrpcStatus(s, absl::StrCat("metrics-store ", method, " at ", target_));
   }
 
   // One unary call: `(stub.*method)(context, request, &response)`.

@@ -14,6 +14,7 @@
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "proto/cosafe/metrics/v1/metrics_service.grpc.pb.h"
+#include "services/common/grpc_server.h"
 
 namespace cosafe::services {
 namespace {
@@ -24,11 +25,6 @@ constexpr int kDefaultChunkPoints = 8192;
 constexpr int kMaxChunkPoints = 65536;
 constexpr int kMaxSliceBytes = 1 << 20;
 constexpr int64_t kMaxArtifactBytes = int64_t{256} << 20;
-
-grpc::Status ToGrpc(const absl::Status& s) {
-  if (s.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(s.code()), std::string(s.message()));
-}
 
 absl::Status Invalid(absl::string_view a, absl::string_view b = "", absl::string_view c = "") {
   return absl::InvalidArgumentError(absl::StrCat(a, b, c));
@@ -222,9 +218,9 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status CreateExperiment(grpc::ServerContext*, const pb::CreateExperimentRequest* r,
                                 pb::Experiment* out) override {
-    if (r->name().empty()) return ToGrpc(Invalid("CreateExperimentRequest.name must not be empty"));
+    if (r->name().empty()) return ToGrpcStatus(Invalid("CreateExperimentRequest.name must not be empty"));
     auto id = store_->CreateExperiment(r->name());
-    if (!id.ok()) return ToGrpc(id.status());
+    if (!id.ok()) return ToGrpcStatus(id.status());
     return FillExperiment(r->name(), out);
   }
 
@@ -232,23 +228,23 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
                                      const pb::GetOrCreateExperimentRequest* r,
                                      pb::Experiment* out) override {
     if (r->name().empty()) {
-      return ToGrpc(Invalid("GetOrCreateExperimentRequest.name must not be empty"));
+      return ToGrpcStatus(Invalid("GetOrCreateExperimentRequest.name must not be empty"));
     }
     auto id = store_->GetOrCreateExperiment(r->name());
-    if (!id.ok()) return ToGrpc(id.status());
+    if (!id.ok()) return ToGrpcStatus(id.status());
     return FillExperiment(r->name(), out);
   }
 
   grpc::Status GetExperiment(grpc::ServerContext*, const pb::GetExperimentRequest* r,
                              pb::Experiment* out) override {
-    if (r->name().empty()) return ToGrpc(Invalid("GetExperimentRequest.name must not be empty"));
+    if (r->name().empty()) return ToGrpcStatus(Invalid("GetExperimentRequest.name must not be empty"));
     return FillExperiment(r->name(), out);
   }
 
   grpc::Status ListExperiments(grpc::ServerContext*, const pb::ListExperimentsRequest*,
                                pb::ListExperimentsResponse* out) override {
     auto list = store_->ListExperiments();
-    if (!list.ok()) return ToGrpc(list.status());
+    if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& e : *list) ToProto(e, out->add_experiments());
     return grpc::Status::OK;
   }
@@ -256,74 +252,74 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status CreateRun(grpc::ServerContext*, const pb::CreateRunRequest* r,
                          pb::Run* out) override {
     if (r->experiment_id() < 1) {
-      return ToGrpc(Invalid("CreateRunRequest.experiment_id must be >= 1, got ",
+      return ToGrpcStatus(Invalid("CreateRunRequest.experiment_id must be >= 1, got ",
                             absl::StrCat(r->experiment_id())));
     }
     auto id = store_->CreateRun(r->experiment_id(), r->name(), r->spec(), r->seed());
-    if (!id.ok()) return ToGrpc(id.status());
+    if (!id.ok()) return ToGrpcStatus(id.status());
     return FillRun(*id, out);
   }
 
   grpc::Status SetRunStatus(grpc::ServerContext*, const pb::SetRunStatusRequest* r,
                             pb::Run* out) override {
-    if (auto s = RequireRunId("SetRunStatusRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("SetRunStatusRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto status = FromProto("SetRunStatusRequest.status", r->status());
-    if (!status.ok()) return ToGrpc(status.status());
-    if (auto s = store_->SetRunStatus(r->run_id(), *status, r->reason()); !s.ok()) return ToGrpc(s);
+    if (!status.ok()) return ToGrpcStatus(status.status());
+    if (auto s = store_->SetRunStatus(r->run_id(), *status, r->reason()); !s.ok()) return ToGrpcStatus(s);
     return FillRun(r->run_id(), out);
   }
 
   grpc::Status GetRun(grpc::ServerContext*, const pb::GetRunRequest* r, pb::Run* out) override {
-    if (auto s = RequireRunId("GetRunRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("GetRunRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     return FillRun(r->run_id(), out);
   }
 
   grpc::Status ListRuns(grpc::ServerContext*, const pb::ListRunsRequest* r,
                         pb::ListRunsResponse* out) override {
     if (r->limit() < 0) {
-      return ToGrpc(Invalid("ListRunsRequest.limit must be >= 0, got ", absl::StrCat(r->limit())));
+      return ToGrpcStatus(Invalid("ListRunsRequest.limit must be >= 0, got ", absl::StrCat(r->limit())));
     }
     store::RunFilter filter;
     if (r->has_experiment_id()) filter.experiment_id = r->experiment_id();
     if (r->status() != pb::RUN_STATUS_UNSPECIFIED) {
       auto status = FromProto("ListRunsRequest.status", r->status());
-      if (!status.ok()) return ToGrpc(status.status());
+      if (!status.ok()) return ToGrpcStatus(status.status());
       filter.status = *status;
     }
     filter.limit = r->limit();
     filter.include_spec = r->include_spec();
     auto runs = store_->ListRuns(filter);
-    if (!runs.ok()) return ToGrpc(runs.status());
+    if (!runs.ok()) return ToGrpcStatus(runs.status());
     for (const auto& run : *runs) ToProto(run, out->add_runs());
     return grpc::Status::OK;
   }
 
   grpc::Status LogParams(grpc::ServerContext*, const pb::LogParamsRequest* r,
                          pb::LogParamsResponse*) override {
-    if (auto s = RequireRunId("LogParamsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
-    return ToGrpc(store_->LogParams(r->run_id(), {r->params().begin(), r->params().end()}));
+    if (auto s = RequireRunId("LogParamsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
+    return ToGrpcStatus(store_->LogParams(r->run_id(), {r->params().begin(), r->params().end()}));
   }
 
   grpc::Status GetParams(grpc::ServerContext*, const pb::GetParamsRequest* r,
                          pb::GetParamsResponse* out) override {
-    if (auto s = RequireRunId("GetParamsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("GetParamsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto params = store_->GetParams(r->run_id());
-    if (!params.ok()) return ToGrpc(params.status());
+    if (!params.ok()) return ToGrpcStatus(params.status());
     out->mutable_params()->insert(params->begin(), params->end());
     return grpc::Status::OK;
   }
 
   grpc::Status SetTags(grpc::ServerContext*, const pb::SetTagsRequest* r,
                        pb::SetTagsResponse*) override {
-    if (auto s = RequireRunId("SetTagsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
-    return ToGrpc(store_->SetTags(r->run_id(), {r->tags().begin(), r->tags().end()}));
+    if (auto s = RequireRunId("SetTagsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
+    return ToGrpcStatus(store_->SetTags(r->run_id(), {r->tags().begin(), r->tags().end()}));
   }
 
   grpc::Status GetTags(grpc::ServerContext*, const pb::GetTagsRequest* r,
                        pb::GetTagsResponse* out) override {
-    if (auto s = RequireRunId("GetTagsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("GetTagsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto tags = store_->GetTags(r->run_id());
-    if (!tags.ok()) return ToGrpc(tags.status());
+    if (!tags.ok()) return ToGrpcStatus(tags.status());
     out->mutable_tags()->insert(tags->begin(), tags->end());
     return grpc::Status::OK;
   }
@@ -333,9 +329,9 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     pb::MetricBatch batch;
     while (reader->Read(&batch)) {
       auto points = PointsOf(batch);
-      if (!points.ok()) return ToGrpc(points.status());
+      if (!points.ok()) return ToGrpcStatus(points.status());
       if (context->IsCancelled()) return kCancelled;
-      if (auto s = store_->LogMetrics(batch.run_id(), *points); !s.ok()) return ToGrpc(s);
+      if (auto s = store_->LogMetrics(batch.run_id(), *points); !s.ok()) return ToGrpcStatus(s);
       out->set_points_written(out->points_written() + static_cast<int64_t>(points->size()));
       out->set_batches_written(out->batches_written() + 1);
     }
@@ -345,25 +341,25 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status MetricKeys(grpc::ServerContext*, const pb::MetricKeysRequest* r,
                           pb::MetricKeysResponse* out) override {
-    if (auto s = RequireRunId("MetricKeysRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("MetricKeysRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto keys = store_->MetricKeys(r->run_id());
-    if (!keys.ok()) return ToGrpc(keys.status());
+    if (!keys.ok()) return ToGrpcStatus(keys.status());
     for (auto& k : *keys) out->add_keys(std::move(k));
     return grpc::Status::OK;
   }
 
   grpc::Status QueryMetrics(grpc::ServerContext* context, const pb::QueryMetricsRequest* r,
                             grpc::ServerWriter<pb::MetricSeriesChunk>* writer) override {
-    if (auto s = RequireRunId("QueryMetricsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("QueryMetricsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     store::StepRange range;
     if (r->has_min_step()) range.min_step = r->min_step();
     if (r->has_max_step()) range.max_step = r->max_step();
     if (range.max_step < range.min_step) {
-      return ToGrpc(Invalid("QueryMetricsRequest.max_step must be >= min_step, got ",
+      return ToGrpcStatus(Invalid("QueryMetricsRequest.max_step must be >= min_step, got ",
                             absl::StrCat(range.max_step, " < ", range.min_step)));
     }
     if (r->max_points_per_chunk() < 0) {
-      return ToGrpc(Invalid("QueryMetricsRequest.max_points_per_chunk must be >= 0, got ",
+      return ToGrpcStatus(Invalid("QueryMetricsRequest.max_points_per_chunk must be >= 0, got ",
                             absl::StrCat(r->max_points_per_chunk())));
     }
     const size_t chunk = static_cast<size_t>(
@@ -372,14 +368,14 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     std::vector<std::string> keys;
     if (r->key().empty()) {
       auto all = store_->MetricKeys(r->run_id());
-      if (!all.ok()) return ToGrpc(all.status());
+      if (!all.ok()) return ToGrpcStatus(all.status());
       keys = std::move(*all);
     } else {
       keys.push_back(r->key());
     }
     for (const std::string& key : keys) {
       auto series = store_->QueryMetrics(r->run_id(), key, range);
-      if (!series.ok()) return ToGrpc(series.status());
+      if (!series.ok()) return ToGrpcStatus(series.status());
       if (!WriteSeries(*series, chunk, writer) || context->IsCancelled()) return kCancelled;
     }
     return grpc::Status::OK;
@@ -387,10 +383,10 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status LatestMetric(grpc::ServerContext*, const pb::LatestMetricRequest* r,
                             pb::MetricPoint* out) override {
-    if (auto s = RequireRunId("LatestMetricRequest", r->run_id()); !s.ok()) return ToGrpc(s);
-    if (r->key().empty()) return ToGrpc(Invalid("LatestMetricRequest.key must not be empty"));
+    if (auto s = RequireRunId("LatestMetricRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
+    if (r->key().empty()) return ToGrpcStatus(Invalid("LatestMetricRequest.key must not be empty"));
     auto p = store_->LatestMetric(r->run_id(), r->key());
-    if (!p.ok()) return ToGrpc(p.status());
+    if (!p.ok()) return ToGrpcStatus(p.status());
     out->set_key(p->key);
     out->set_step(p->step);
     out->set_timestamp_ms(p->timestamp_ms);
@@ -401,19 +397,19 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status LogEpisodes(grpc::ServerContext*, const pb::LogEpisodesRequest* r,
                            pb::LogEpisodesResponse* out) override {
     auto episodes = EpisodesOf(*r);
-    if (!episodes.ok()) return ToGrpc(episodes.status());
-    if (auto s = store_->LogEpisodes(r->run_id(), *episodes); !s.ok()) return ToGrpc(s);
+    if (!episodes.ok()) return ToGrpcStatus(episodes.status());
+    if (auto s = store_->LogEpisodes(r->run_id(), *episodes); !s.ok()) return ToGrpcStatus(s);
     out->set_episodes_written(static_cast<int64_t>(episodes->size()));
     return grpc::Status::OK;
   }
 
   grpc::Status GetEpisodes(grpc::ServerContext*, const pb::GetEpisodesRequest* r,
                            pb::GetEpisodesResponse* out) override {
-    if (auto s = RequireRunId("GetEpisodesRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("GetEpisodesRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto phase = FromProto("GetEpisodesRequest.phase", r->phase());
-    if (!phase.ok()) return ToGrpc(phase.status());
+    if (!phase.ok()) return ToGrpcStatus(phase.status());
     auto episodes = store_->GetEpisodes(r->run_id(), *phase);
-    if (!episodes.ok()) return ToGrpc(episodes.status());
+    if (!episodes.ok()) return ToGrpcStatus(episodes.status());
     for (const auto& e : *episodes) ToProto(e, out->add_episodes());
     return grpc::Status::OK;
   }
@@ -421,18 +417,18 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status PutTrajectory(grpc::ServerContext*, const pb::PutTrajectoryRequest* r,
                              pb::PutTrajectoryResponse*) override {
     auto t = TrajectoryOf(*r);
-    if (!t.ok()) return ToGrpc(t.status());
-    return ToGrpc(store_->PutTrajectory(r->run_id(), *t));
+    if (!t.ok()) return ToGrpcStatus(t.status());
+    return ToGrpcStatus(store_->PutTrajectory(r->run_id(), *t));
   }
 
   grpc::Status GetTrajectories(grpc::ServerContext* context, const pb::GetTrajectoriesRequest* r,
                                grpc::ServerWriter<pb::Trajectory>* writer) override {
-    if (auto s = RequireRunId("GetTrajectoriesRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("GetTrajectoriesRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     if (r->has_episode() && r->name().empty()) {
-      return ToGrpc(Invalid("GetTrajectoriesRequest.episode needs GetTrajectoriesRequest.name"));
+      return ToGrpcStatus(Invalid("GetTrajectoriesRequest.episode needs GetTrajectoriesRequest.name"));
     }
     auto all = store_->GetTrajectories(r->run_id());
-    if (!all.ok()) return ToGrpc(all.status());
+    if (!all.ok()) return ToGrpcStatus(all.status());
     for (const store::Trajectory& t : *all) {
       if (!r->name().empty() && t.name != r->name()) continue;
       if (r->has_episode() && t.episode != r->episode()) continue;
@@ -449,16 +445,16 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     pb::PutArtifactChunk chunk;
     if (!reader->Read(&chunk)) {
       if (context->IsCancelled()) return kCancelled;
-      return ToGrpc(Invalid("PutArtifactChunk.header is required on the first chunk"));
+      return ToGrpcStatus(Invalid("PutArtifactChunk.header is required on the first chunk"));
     }
     if (!chunk.has_header()) {
-      return ToGrpc(Invalid("PutArtifactChunk.header is required on the first chunk"));
+      return ToGrpcStatus(Invalid("PutArtifactChunk.header is required on the first chunk"));
     }
     const pb::PutArtifactHeader header = chunk.header();
-    if (auto s = RequireRunId("PutArtifactHeader", header.run_id()); !s.ok()) return ToGrpc(s);
-    if (header.name().empty()) return ToGrpc(Invalid("PutArtifactHeader.name must not be empty"));
+    if (auto s = RequireRunId("PutArtifactHeader", header.run_id()); !s.ok()) return ToGrpcStatus(s);
+    if (header.name().empty()) return ToGrpcStatus(Invalid("PutArtifactHeader.name must not be empty"));
     if (header.size() < 0 || header.size() > kMaxArtifactBytes) {
-      return ToGrpc(Invalid("PutArtifactHeader.size must be in [0, 268435456], got ",
+      return ToGrpcStatus(Invalid("PutArtifactHeader.size must be in [0, 268435456], got ",
                             absl::StrCat(header.size())));
     }
     std::string bytes;
@@ -466,16 +462,16 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     int64_t index = 0;
     do {
       if (index > 0 && chunk.has_header()) {
-        return ToGrpc(
+        return ToGrpcStatus(
             Invalid("PutArtifactChunk.header is only valid on the first chunk, got it on ",
                     absl::StrCat("chunk ", index)));
       }
       if (chunk.data().size() > static_cast<size_t>(kMaxSliceBytes)) {
-        return ToGrpc(Invalid("PutArtifactChunk.data must be at most 1048576 bytes, got ",
+        return ToGrpcStatus(Invalid("PutArtifactChunk.data must be at most 1048576 bytes, got ",
                               absl::StrCat(chunk.data().size(), " in chunk ", index)));
       }
       if (static_cast<int64_t>(bytes.size() + chunk.data().size()) > header.size()) {
-        return ToGrpc(Invalid("PutArtifactChunk.data exceeds PutArtifactHeader.size ",
+        return ToGrpcStatus(Invalid("PutArtifactChunk.data exceeds PutArtifactHeader.size ",
                               absl::StrCat(header.size())));
       }
       bytes.append(chunk.data());
@@ -483,20 +479,20 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     } while (reader->Read(&chunk));
     if (context->IsCancelled()) return kCancelled;
     if (static_cast<int64_t>(bytes.size()) != header.size()) {
-      return ToGrpc(Invalid("PutArtifactHeader.size is ", absl::StrCat(header.size()),
+      return ToGrpcStatus(Invalid("PutArtifactHeader.size is ", absl::StrCat(header.size()),
                             absl::StrCat(" but the stream carried ", bytes.size(), " bytes")));
     }
     if (header.has_crc32() && store::Crc32(bytes) != header.crc32()) {
-      return ToGrpc(absl::DataLossError(absl::StrCat("PutArtifactHeader.crc32 ", header.crc32(),
+      return ToGrpcStatus(absl::DataLossError(absl::StrCat("PutArtifactHeader.crc32 ", header.crc32(),
                                                      " does not match the received bytes (",
                                                      store::Crc32(bytes), ")")));
     }
     if (auto s = store_->PutArtifact(header.run_id(), header.name(), header.mime(), bytes);
         !s.ok()) {
-      return ToGrpc(s);
+      return ToGrpcStatus(s);
     }
     auto list = store_->ListArtifacts(header.run_id());
-    if (!list.ok()) return ToGrpc(list.status());
+    if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& info : *list) {
       if (info.name == header.name()) ToProto(info, out);
     }
@@ -505,16 +501,16 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status GetArtifact(grpc::ServerContext* context, const pb::GetArtifactRequest* r,
                            grpc::ServerWriter<pb::GetArtifactChunk>* writer) override {
-    if (auto s = RequireRunId("GetArtifactRequest", r->run_id()); !s.ok()) return ToGrpc(s);
-    if (r->name().empty()) return ToGrpc(Invalid("GetArtifactRequest.name must not be empty"));
+    if (auto s = RequireRunId("GetArtifactRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
+    if (r->name().empty()) return ToGrpcStatus(Invalid("GetArtifactRequest.name must not be empty"));
     if (r->max_chunk_bytes() < 0 || r->max_chunk_bytes() > kMaxSliceBytes) {
-      return ToGrpc(Invalid("GetArtifactRequest.max_chunk_bytes must be in [0, 1048576], got ",
+      return ToGrpcStatus(Invalid("GetArtifactRequest.max_chunk_bytes must be in [0, 1048576], got ",
                             absl::StrCat(r->max_chunk_bytes())));
     }
     const size_t slice =
         static_cast<size_t>(r->max_chunk_bytes() == 0 ? kMaxSliceBytes : r->max_chunk_bytes());
     auto artifact = store_->GetArtifact(r->run_id(), r->name());
-    if (!artifact.ok()) return ToGrpc(artifact.status());
+    if (!artifact.ok()) return ToGrpcStatus(artifact.status());
     const std::string& bytes = artifact->bytes;
     size_t offset = 0;
     do {
@@ -531,9 +527,9 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status ListArtifacts(grpc::ServerContext*, const pb::ListArtifactsRequest* r,
                              pb::ListArtifactsResponse* out) override {
-    if (auto s = RequireRunId("ListArtifactsRequest", r->run_id()); !s.ok()) return ToGrpc(s);
+    if (auto s = RequireRunId("ListArtifactsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto list = store_->ListArtifacts(r->run_id());
-    if (!list.ok()) return ToGrpc(list.status());
+    if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& info : *list) ToProto(info, out->add_artifacts());
     return grpc::Status::OK;
   }
@@ -541,14 +537,14 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
  private:
   grpc::Status FillExperiment(const std::string& name, pb::Experiment* out) {
     auto e = store_->GetExperiment(name);
-    if (!e.ok()) return ToGrpc(e.status());
+    if (!e.ok()) return ToGrpcStatus(e.status());
     ToProto(*e, out);
     return grpc::Status::OK;
   }
 
   grpc::Status FillRun(const std::string& run_id, pb::Run* out) {
     auto run = store_->GetRun(run_id);
-    if (!run.ok()) return ToGrpc(run.status());
+    if (!run.ok()) return ToGrpcStatus(run.status());
     ToProto(*run, out);
     return grpc::Status::OK;
   }
