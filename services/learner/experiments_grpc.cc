@@ -6,8 +6,6 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "grpcpp/ext/proto_server_reflection_plugin.h"
-#include "grpcpp/health_check_service_interface.h"
 #include "libs/core/status.h"
 #include "libs/experiment/spec_convert.h"
 #include "libs/experiment/spec_validate.h"
@@ -100,18 +98,15 @@ absl::StatusOr<std::unique_ptr<ExperimentsGrpcServer>> ExperimentsGrpcServer::St
   COSAFE_RETURN_IF_ERROR(ValidateExperimentsServerOptions(options));
   std::unique_ptr<ExperimentsGrpcServer> s(
       new ExperimentsGrpcServer(learner, store, std::move(options)));
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  builder.AddListeningPort(s->options_.listen, grpc::InsecureServerCredentials(), &s->port_);
-  builder.RegisterService(s.get());
-  s->server_ = builder.BuildAndStart();
-  if (s->server_ == nullptr || s->port_ == 0) {
-    return absl::UnavailableError(
-        absl::StrCat("Experiments API: cannot listen on ", s->options_.listen));
+  absl::StatusOr<StartedGrpcServer> started = StartGrpcServer(
+      s->options_.listen, {s.get()},
+      {std::string(::cosafe::experiments::v1::Experiments::service_full_name())});
+  if (!started.ok()) {
+    return absl::Status(started.status().code(),
+                        absl::StrCat("Experiments API: ", started.status().message()));
   }
-  s->server_->GetHealthCheckService()->SetServingStatus(
-      ::cosafe::experiments::v1::Experiments::service_full_name(), true);
+  s->server_ = std::move(started->server);
+  s->port_ = started->port;
   return s;
 }
 
