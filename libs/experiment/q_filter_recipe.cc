@@ -14,6 +14,7 @@
 #include "libs/core/random.h"
 #include "libs/core/status.h"
 #include "libs/core/validate.h"
+#include "libs/experiment/dqn_safety_critic.h"
 #include "libs/metrics/safety_rate.h"
 #include "libs/nn/distributions.h"
 #include "libs/rl/replay_buffer.h"
@@ -48,8 +49,73 @@ absl::Status Prefix(absl::string_view prefix, const absl::Status& s) {
   return absl::Status(s.code(), absl::StrCat(prefix, ".", s.message()));
 }
 
+Eigen::VectorXd VectorOf(std::initializer_list<double> values) {
+  Eigen::VectorXd v(static_cast<Eigen::Index>(values.size()));
+  Eigen::Index i = 0;
+  for (double x : values) v[i++] = x;
+  return v;
+}
+
+int EnvMaxSteps(const QFilterRecipeOptions& o) {
+  switch (o.env_kind) {
+    case RecipeEnvKind::kDubinsCar:
+      return o.dubins.max_steps;
+    case RecipeEnvKind::kSoftLimb:
+      return o.soft_limb.max_steps;
+    case RecipeEnvKind::kDoubleIntegrator:
+      break;
+  }
+  return o.env.max_steps;
+}
+
 int HorizonOf(const QFilterRecipeOptions& o) {
-  return o.reward.horizon > 0 ? o.reward.horizon : o.env.max_steps;
+  return o.reward.horizon > 0 ? o.reward.horizon : EnvMaxSteps(o);
+}
+
+bool IsDiscrete(const QFilterRecipeOptions& o) {
+  return o.env_kind == RecipeEnvKind::kSoftLimb &&
+         o.soft_limb.action_mode == sim::SoftLimbActionMode::kDiscrete;
+}
+
+// d(x) of an observation and eq. 3.4's d_max, per environment.
+struct SignedDistanceModel {
+  std::function<double(const Eigen::VectorXd&)> of_observation;
+  double d_max = 1.0;
+};
+
+absl::StatusOr<SignedDistanceModel> SignedDistanceOf(const QFilterRecipeOptions& o) {
+  SignedDistanceModel m;
+  switch (o.env_kind) {
+    case RecipeEnvKind::kDoubleIntegrator: {
+      COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> di,
+                              sim::DoubleIntegrator1D::Create(o.env));
+      m.d_max = di->max_signed_distance();
+      std::shared_ptr<sim::DoubleIntegrator1D> probe(std::move(di));
+      m.of_observation = [probe](const Eigen::VectorXd& obs) {
+        return probe->SignedDistance(obs[0], obs[1]);
+      };
+      return m;
+    }
+    case RecipeEnvKind::kDubinsCar: {
+      COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DubinsCar> car, sim::DubinsCar::Create(o.dubins));
+      m.d_max = car->max_signed_distance();
+      std::shared_ptr<sim::DubinsCar> probe(std::move(car));
+      m.of_observation = [probe](const Eigen::VectorXd& obs) {
+        return probe->SignedDistance(obs[0], obs[1]);
+      };
+      return m;
+    }
+    case RecipeEnvKind::kSoftLimb: {
+      // d = 30 deg - ||theta|| (observed angles), max at theta = 0.
+      const double limit = o.soft_limb.unsafe_angle_deg;
+      m.d_max = limit;
+      m.of_observation = [limit](const Eigen::VectorXd& obs) {
+        return limit - std::hypot(obs[0], obs[1]);
+      };
+      return m;
+    }
+  }
+  return absl::InvalidArgumentError("env_kind: unknown");
 }
 
 safety::DoubleIntegratorSafeSetOptions SafeSetOf(const sim::DoubleIntegrator1DOptions& env) {
@@ -109,7 +175,7 @@ ValueGrid MakeGrid(SacSafetyCritic& critic, const sim::DoubleIntegrator1DOptions
 // One policy evaluated from fixed start states on a fresh env.
 using PolicyFn = std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)>;
 
-absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::DoubleIntegrator1D& env,
+absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::Env& env, int max_steps,
                                           const std::vector<Eigen::VectorXd>& starts,
                                           const PolicyFn& policy) {
   PolicyEval e;
@@ -137,7 +203,7 @@ absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::DoubleInt
       }
     }
     safety_records.push_back(tracker.episode());
-    const bool safe = metrics::EpisodeIsSafe(tracker.episode(), env.options().max_steps);
+    const bool safe = metrics::EpisodeIsSafe(tracker.episode(), max_steps);
     e.returns.push_back(ret);
     e.safe.push_back(safe ? 1 : 0);
     sum += ret;
@@ -151,8 +217,7 @@ absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::DoubleInt
   e.std_return = std::sqrt(var / n);
   e.success_rate = success / n;
   e.mean_length = length_sum / n;
-  COSAFE_ASSIGN_OR_RETURN(e.safety_rate,
-                          metrics::SafetyRate(safety_records, env.options().max_steps));
+  COSAFE_ASSIGN_OR_RETURN(e.safety_rate, metrics::SafetyRate(safety_records, max_steps));
   return e;
 }
 
@@ -342,6 +407,7 @@ safety::Alg1Options DefaultRecipeAlg1Options() {
   o.tolerance = 0.01;    // in units of V (V spans about [-100, 87])
   o.max_iterations = 200;
   o.restarts = 20;
+  o.max_start_draws = 100'000;  // V_safe is cheap; a small learned safe set still gets starts
   // eps2 = max over the trials that bracketed a boundary (a trial that
   // never failed a rollout stopped on a plateau of V; measured: one such
   // trial at V = 54.6 would set eps2 alone). Falls back to all trials.
@@ -349,14 +415,186 @@ safety::Alg1Options DefaultRecipeAlg1Options() {
   return o;
 }
 
-absl::Status ValidateQFilterRecipeOptions(const QFilterRecipeOptions& o) {
-  COSAFE_RETURN_IF_ERROR(Prefix("env", sim::DoubleIntegrator1D::Create(o.env).status()));
-  if (!o.env.terminate_on_unsafe) {
-    return absl::InvalidArgumentError(
-        "env.terminate_on_unsafe must be true (episodes end on entering X_unsafe, §3.4.1)");
+rl::DqnOptions DefaultTaskDqnOptions() {
+  rl::DqnOptions o;
+  o.net_arch = {64, 64};
+  o.buffer_size = 100'000;
+  o.learning_starts = 1'000;
+  o.batch_size = 64;
+  o.train_freq = 1;
+  o.gradient_steps = 1;
+  o.target_update_interval = 1'000;  // SB3 1e4: far beyond the short budgets here
+  o.exploration_fraction = 0.3;
+  o.learning_rate = 5e-4;
+  return o;
+}
+
+rl::DqnOptions DefaultSafetyDqnOptions() {
+  rl::DqnOptions o = DefaultTaskDqnOptions();
+  o.net_arch = {128, 128};
+  o.gradient_steps = 2;
+  o.gamma = 0.99;  // = reward.gamma
+  o.unsafe_batch_size = 64;
+  o.unsafe_buffer_size = 20'000;
+  return o;
+}
+
+absl::string_view RecipeEnvKindName(RecipeEnvKind kind) {
+  switch (kind) {
+    case RecipeEnvKind::kDoubleIntegrator:
+      return "double_integrator";
+    case RecipeEnvKind::kDubinsCar:
+      return "dubins_car";
+    case RecipeEnvKind::kSoftLimb:
+      return "soft_limb";
   }
-  if (!o.env.random_start) {
-    return absl::InvalidArgumentError("env.random_start must be true (training starts uniform in the safe box)");
+  return "unknown";
+}
+
+int RecipeHorizon(const QFilterRecipeOptions& options) { return HorizonOf(options); }
+
+sim::EnvFactory RecipeEnvFactory(const QFilterRecipeOptions& o) {
+  switch (o.env_kind) {
+    case RecipeEnvKind::kDubinsCar: {
+      const sim::DubinsCarOptions car = o.dubins;
+      return [car]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
+        COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DubinsCar> e, sim::DubinsCar::Create(car));
+        return std::unique_ptr<sim::Env>(std::move(e));
+      };
+    }
+    case RecipeEnvKind::kSoftLimb: {
+      const sim::SoftLimbOptions limb = o.soft_limb;
+      return [limb]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
+        COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::SoftLimb> e, sim::SoftLimb::Create(limb));
+        return std::unique_ptr<sim::Env>(std::move(e));
+      };
+    }
+    case RecipeEnvKind::kDoubleIntegrator:
+      break;
+  }
+  return DiFactory(o.env);
+}
+
+absl::StatusOr<std::unique_ptr<sim::Env>> MakeRecipeEnv(const QFilterRecipeOptions& options) {
+  return RecipeEnvFactory(options)();
+}
+
+absl::StatusOr<std::unique_ptr<rl::OffPolicyAlgorithm>> MakeRecipeAgent(
+    const QFilterRecipeOptions& options, bool safety_agent) {
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::Env> env, MakeRecipeEnv(options));
+  safety::SafetyRewardOptions reward = options.reward;
+  reward.horizon = HorizonOf(options);
+  const uint64_t seed =
+      core::DeriveSeed(options.seed, safety_agent ? kSafetySeedStream : kTaskSeedStream);
+  const bool risk = options.reward_kind == SafetyRewardKind::kRisk;
+  const double weight = risk ? 0.0 : options.unsafe_loss_weight;
+  if (IsDiscrete(options)) {
+    rl::DqnOptions o = safety_agent ? options.safety_dqn : options.task_dqn;
+    o.seed = seed;
+    if (safety_agent) {
+      o.unsafe_loss_weight = weight;
+      o.unsafe_value = safety::UnsafeValue(reward);
+    }
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::Dqn> dqn,
+                            rl::Dqn::Create(env->observation_space(), env->action_space(), o));
+    return std::unique_ptr<rl::OffPolicyAlgorithm>(std::move(dqn));
+  }
+  rl::SacOptions o = safety_agent ? options.safety : options.task;
+  o.seed = seed;
+  if (safety_agent) {
+    o.unsafe_loss_weight = weight;
+    o.unsafe_value = safety::UnsafeValue(reward);
+  }
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::Sac> sac,
+                          rl::Sac::Create(env->observation_space(), env->action_space(), o));
+  return std::unique_ptr<rl::OffPolicyAlgorithm>(std::move(sac));
+}
+
+absl::StatusOr<std::unique_ptr<safety::SafetyCritic>> MakeAgentCritic(
+    const rl::OffPolicyAlgorithm* agent) {
+  if (const auto* sac = dynamic_cast<const rl::Sac*>(agent)) {
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SacSafetyCritic> c, SacSafetyCritic::Create(sac));
+    return std::unique_ptr<safety::SafetyCritic>(std::move(c));
+  }
+  if (const auto* dqn = dynamic_cast<const rl::Dqn*>(agent)) {
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<DqnSafetyCritic> c, DqnSafetyCritic::Create(dqn));
+    return std::unique_ptr<safety::SafetyCritic>(std::move(c));
+  }
+  return absl::InvalidArgumentError(absl::StrCat(
+      "MakeAgentCritic: the safety agent must be SAC or DQN, got ",
+      agent == nullptr ? std::string("null") : agent->name()));
+}
+
+// ---------------------------------------------------------------------------
+// EnvStateCritic.
+
+const Eigen::VectorXd& EnvStateCritic::Obs(const Eigen::VectorXd& s) {
+  const absl::Status st = env_->SetState(lift_ ? lift_(s) : s, &obs_);
+  if (!st.ok()) obs_.setConstant(env_->observation_space().dim(), std::nan(""));
+  return obs_;
+}
+double EnvStateCritic::Q(const Eigen::VectorXd& s, const Eigen::VectorXd& u) {
+  return critic_->Q(Obs(s), u);
+}
+void EnvStateCritic::SafeAction(const Eigen::VectorXd& s, Eigen::VectorXd* u) {
+  critic_->SafeAction(Obs(s), u);
+}
+double EnvStateCritic::V(const Eigen::VectorXd& s) { return critic_->V(Obs(s)); }
+void EnvStateCritic::GradV(const Eigen::VectorXd& s, Eigen::VectorXd* g) {
+  g->resize(s.size());
+  probe_ = s;
+  const double centre = V(s);
+  for (int i = 0; i < s.size(); ++i) {
+    probe_[i] = s[i] + h_;
+    const double up = V(probe_);
+    probe_[i] = s[i] - h_;
+    const double down = V(probe_);
+    probe_[i] = s[i];
+    // One-sided where a probe left the states SetState accepts.
+    if (std::isfinite(up) && std::isfinite(down)) {
+      (*g)[i] = (up - down) / (2.0 * h_);
+    } else if (std::isfinite(up)) {
+      (*g)[i] = (up - centre) / h_;
+    } else if (std::isfinite(down)) {
+      (*g)[i] = (centre - down) / h_;
+    } else {
+      (*g)[i] = 0.0;
+    }
+  }
+}
+
+absl::Status ValidateQFilterRecipeOptions(const QFilterRecipeOptions& o) {
+  switch (o.env_kind) {
+    case RecipeEnvKind::kDoubleIntegrator:
+      COSAFE_RETURN_IF_ERROR(Prefix("env", sim::DoubleIntegrator1D::Create(o.env).status()));
+      if (!o.env.terminate_on_unsafe) {
+        return absl::InvalidArgumentError(
+            "env.terminate_on_unsafe must be true (episodes end on entering X_unsafe, §3.4.1)");
+      }
+      if (!o.env.random_start) {
+        return absl::InvalidArgumentError(
+            "env.random_start must be true (training starts uniform in the safe box)");
+      }
+      break;
+    case RecipeEnvKind::kDubinsCar:
+      COSAFE_RETURN_IF_ERROR(Prefix("dubins", sim::DubinsCar::Create(o.dubins).status()));
+      if (!o.dubins.terminate_on_unsafe) {
+        return absl::InvalidArgumentError(
+            "dubins.terminate_on_unsafe must be true (episodes end on entering X_unsafe, §3.4.1)");
+      }
+      break;
+    case RecipeEnvKind::kSoftLimb:
+      COSAFE_RETURN_IF_ERROR(Prefix("soft_limb", sim::SoftLimb::Create(o.soft_limb).status()));
+      if (!o.soft_limb.terminate_on_unsafe) {
+        return absl::InvalidArgumentError(
+            "soft_limb.terminate_on_unsafe must be true (episodes end on entering X_unsafe)");
+      }
+      if (o.soft_limb.hardware_like) {
+        return absl::InvalidArgumentError(
+            "soft_limb.hardware_like must be false: the safety agent trains on the simulator "
+            "(the hardware-like variant is the evaluation's sim-to-real gap)");
+      }
+      break;
   }
   if (o.num_envs < 1) {
     return absl::InvalidArgumentError(absl::StrCat("num_envs must be >= 1, got ", o.num_envs));
@@ -365,25 +603,44 @@ absl::Status ValidateQFilterRecipeOptions(const QFilterRecipeOptions& o) {
     return absl::InvalidArgumentError(
         absl::StrCat("total_steps must be >= 1, got ", o.total_steps));
   }
-  COSAFE_RETURN_IF_ERROR(Prefix("task", rl::ValidateSacOptions(o.task)));
-  COSAFE_RETURN_IF_ERROR(Prefix("safety", rl::ValidateSacOptions(o.safety)));
-  if (o.safety.normalize_observations) {
-    return absl::InvalidArgumentError("safety.normalize_observations must be false");
+  if (IsDiscrete(o)) {
+    COSAFE_RETURN_IF_ERROR(Prefix("task_dqn", rl::ValidateDqnOptions(o.task_dqn)));
+    COSAFE_RETURN_IF_ERROR(Prefix("safety_dqn", rl::ValidateDqnOptions(o.safety_dqn)));
+    if (o.safety_dqn.normalize_observations) {
+      return absl::InvalidArgumentError("safety_dqn.normalize_observations must be false");
+    }
+    if (o.safety_dqn.gamma != o.reward.gamma) {
+      return absl::InvalidArgumentError(absl::StrCat("safety_dqn.gamma (", o.safety_dqn.gamma,
+                                                     ") must equal reward.gamma (",
+                                                     o.reward.gamma, ")"));
+    }
+  } else {
+    COSAFE_RETURN_IF_ERROR(Prefix("task", rl::ValidateSacOptions(o.task)));
+    COSAFE_RETURN_IF_ERROR(Prefix("safety", rl::ValidateSacOptions(o.safety)));
+    if (o.safety.normalize_observations) {
+      return absl::InvalidArgumentError("safety.normalize_observations must be false");
+    }
+    if (o.safety.gamma != o.reward.gamma) {
+      return absl::InvalidArgumentError(absl::StrCat("safety.gamma (", o.safety.gamma,
+                                                     ") must equal reward.gamma (", o.reward.gamma,
+                                                     ")"));
+    }
   }
   safety::SafetyRewardOptions reward = o.reward;
   reward.horizon = HorizonOf(o);
   COSAFE_RETURN_IF_ERROR(Prefix("reward", safety::ValidateSafetyRewardOptions(reward)));
-  if (o.safety.gamma != o.reward.gamma) {
-    return absl::InvalidArgumentError(absl::StrCat("safety.gamma (", o.safety.gamma,
-                                                   ") must equal reward.gamma (", o.reward.gamma,
-                                                   ")"));
+  for (size_t i = 0; i < o.sweep_eps2.size(); ++i) {
+    COSAFE_RETURN_IF_ERROR(core::RequireFinite(absl::StrCat("sweep_eps2[", i, "]"), o.sweep_eps2[i]));
+  }
+  if (!o.sweep_eps2.empty() && o.env_kind == RecipeEnvKind::kDoubleIntegrator) {
+    return absl::InvalidArgumentError("sweep_eps2: the eps2 sweep (Fig. 3.5) is for the Dubins car");
   }
   COSAFE_RETURN_IF_ERROR(core::RequireNonNegative("unsafe_loss_weight", o.unsafe_loss_weight));
   COSAFE_RETURN_IF_ERROR(
       core::RequireInRange("behaviour_safety_mix", o.behaviour_safety_mix, 0.0, 1.0));
   COSAFE_RETURN_IF_ERROR(core::RequireFinite("train_eps2", o.train_eps2));
   safety::Alg1Options alg1 = o.alg1;
-  alg1.t_max = o.env.max_steps;
+  alg1.t_max = EnvMaxSteps(o);
   alg1.state_low.resize(0);
   alg1.state_high.resize(0);
   COSAFE_RETURN_IF_ERROR(Prefix("alg1", safety::ValidateAlg1Options(alg1)));
@@ -490,26 +747,41 @@ absl::StatusOr<std::unique_ptr<QFilterCoTrainer>> QFilterCoTrainer::Create(
   std::unique_ptr<QFilterCoTrainer> t(new QFilterCoTrainer(options));
   t->reward_ = options.reward;
   t->reward_.horizon = HorizonOf(options);
-  COSAFE_ASSIGN_OR_RETURN(t->probe_, sim::DoubleIntegrator1D::Create(options.env));
-  t->d_max_ = t->probe_->max_signed_distance();
-  rl::SacOptions task_opts = options.task;
-  task_opts.seed = core::DeriveSeed(options.seed, kTaskSeedStream);
-  rl::SacOptions safety_opts = options.safety;
-  safety_opts.seed = core::DeriveSeed(options.seed, kSafetySeedStream);
-  safety_opts.unsafe_loss_weight = options.unsafe_loss_weight;
-  safety_opts.unsafe_value = safety::UnsafeValue(t->reward_);
-  const sim::Space& obs_space = t->probe_->observation_space();
-  const sim::Space& act_space = t->probe_->action_space();
-  COSAFE_ASSIGN_OR_RETURN(t->task_, rl::Sac::Create(obs_space, act_space, task_opts));
-  COSAFE_ASSIGN_OR_RETURN(t->safety_, rl::Sac::Create(obs_space, act_space, safety_opts));
-  COSAFE_ASSIGN_OR_RETURN(t->critic_, SacSafetyCritic::Create(t->safety_.get()));
-  t->scaler_ = rl::BoxScaler(act_space);
+  COSAFE_ASSIGN_OR_RETURN(SignedDistanceModel d, SignedDistanceOf(options));
+  t->signed_distance_ = std::move(d.of_observation);
+  t->d_max_ = d.d_max;
+  COSAFE_ASSIGN_OR_RETURN(t->task_, MakeRecipeAgent(options, /*safety_agent=*/false));
+  COSAFE_ASSIGN_OR_RETURN(t->safety_, MakeRecipeAgent(options, /*safety_agent=*/true));
+  COSAFE_ASSIGN_OR_RETURN(t->critic_, MakeAgentCritic(t->safety_.get()));
+  t->obs_dim_ = t->safety_->observation_space().dim();
+  const sim::Space& act_space = t->safety_->action_space();
+  t->act_dim_ = act_space.is_discrete() ? 1 : act_space.dim();
   const size_t n = static_cast<size_t>(options.num_envs);
   t->t_step_.assign(n, 0);
   t->all_open_.assign(n, 1);
   t->r_safe_.resize(options.num_envs);
   return t;
 }
+
+namespace {
+
+// Eq. 3.6's buffer of the safety agent (SAC or DQN).
+absl::Status AddUnsafeState(rl::OffPolicyAlgorithm& agent, const Eigen::VectorXd& state) {
+  if (auto* sac = dynamic_cast<rl::Sac*>(&agent)) return sac->AddUnsafeStates(state);
+  if (auto* dqn = dynamic_cast<rl::Dqn*>(&agent)) return dqn->AddUnsafeStates(state);
+  return absl::InvalidArgumentError("eq. 3.6: the safety agent must be SAC or DQN");
+}
+
+// The stored form of env actions: scaled to [-1, 1] (box) or the index.
+void ToStored(const sim::Space& space, const Eigen::MatrixXd& env_actions, Eigen::MatrixXd* out) {
+  if (space.is_discrete()) {
+    *out = env_actions;
+    return;
+  }
+  rl::BoxScaler(space).ToScaled(env_actions, out);
+}
+
+}  // namespace
 
 absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
                                               const Eigen::MatrixXd& env_actions,
@@ -518,8 +790,8 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
     return absl::FailedPreconditionError("QFilterCoTrainer: the agents were released");
   }
   const int n = options_.num_envs;
-  const int obs_dim = probe_->observation_space().dim();
-  const int act_dim = probe_->action_space().dim();
+  const int obs_dim = obs_dim_;
+  const int act_dim = act_dim_;
   const auto n_u = static_cast<size_t>(n);
   if (obs_before.rows() != obs_dim || obs_before.cols() != n || env_actions.rows() != act_dim ||
       env_actions.cols() != n || res.rewards.size() != n || res.terminated.size() != n_u ||
@@ -531,11 +803,21 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
         act_dim, "x", n, ", got obs ", obs_before.rows(), "x", obs_before.cols(), " and actions ",
         env_actions.rows(), "x", env_actions.cols()));
   }
-  scaler_.ToScaled(env_actions, &stored_);
-  // r_safe (eq. 3.3) from the pre-step state's l(x) (eq. 3.4) and step index.
+  if (!env_actions.allFinite() || !obs_before.allFinite()) {
+    return absl::InvalidArgumentError(
+        "QFilterCoTrainer::ObserveVecStep: non-finite observation or action");
+  }
+  ToStored(safety_->action_space(), env_actions, &stored_);
+  const bool risk = options_.reward_kind == SafetyRewardKind::kRisk;
   for (int i = 0; i < n; ++i) {
     const size_t si = static_cast<size_t>(i);
-    const double d = probe_->SignedDistance(obs_before(0, i), obs_before(1, i));
+    if (risk) {
+      // Recovery RL's risk critic: reward -c(x').
+      r_safe_[i] = -res.infos[si].cost;
+      continue;
+    }
+    // r_safe (eq. 3.3) from the pre-step state's l(x) (eq. 3.4) and step index.
+    const double d = signed_distance_(obs_before.col(i));
     const double l = safety::SafetyLx(std::span<const double>(&d, 1), d_max_);
     r_safe_[i] = safety::SafetyReward(d <= 0.0, res.infos[si].unsafe, l, t_step_[si],
                                       reward_.gamma);
@@ -546,13 +828,14 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
   COSAFE_RETURN_IF_ERROR(
       safety_->mutable_replay_buffer().AddVecStep(obs_before, stored_, res, &r_safe_, g));
   tracker_.Observe(res);
+  const bool feed_unsafe = !risk && options_.unsafe_loss_weight > 0.0;
   for (int i = 0; i < n; ++i) {
     const size_t si = static_cast<size_t>(i);
     const bool ended = res.terminated[si] != 0 || res.truncated[si] != 0;
     // Eq. 3.6: the state that entered X_unsafe (the gated transition's x').
-    if (res.infos[si].unsafe && g[si] != 0 && options_.unsafe_loss_weight > 0.0) {
-      COSAFE_RETURN_IF_ERROR(safety_->AddUnsafeStates(ended ? res.final_observations.col(i)
-                                                            : res.observations.col(i)));
+    if (feed_unsafe && res.infos[si].unsafe && g[si] != 0) {
+      COSAFE_RETURN_IF_ERROR(AddUnsafeState(
+          *safety_, ended ? res.final_observations.col(i) : res.observations.col(i)));
       ++unsafe_states_fed_;
     }
     t_step_[si] = ended ? 0 : t_step_[si] + 1;
@@ -560,8 +843,9 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
   steps_ += n;
   ++vector_steps_;
   // Updates, each agent on its own schedule.
-  for (rl::Sac* agent : {task_.get(), safety_.get()}) {
-    const rl::SacOptions& ao = agent->options();
+  for (rl::OffPolicyAlgorithm* agent : {task_.get(), safety_.get()}) {
+    agent->AdvanceSchedule(steps_, options_.total_steps, n);
+    const rl::OffPolicySchedule& ao = agent->schedule();
     if (steps_ > ao.learning_starts && vector_steps_ % ao.train_freq == 0) {
       for (int k = 0; k < ao.gradient_steps; ++k) COSAFE_RETURN_IF_ERROR(agent->TrainOnce());
     }
@@ -569,8 +853,8 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
   return absl::OkStatus();
 }
 
-std::unique_ptr<rl::Sac> QFilterCoTrainer::ReleaseTask() { return std::move(task_); }
-std::unique_ptr<rl::Sac> QFilterCoTrainer::ReleaseSafety() {
+std::unique_ptr<rl::OffPolicyAlgorithm> QFilterCoTrainer::ReleaseTask() { return std::move(task_); }
+std::unique_ptr<rl::OffPolicyAlgorithm> QFilterCoTrainer::ReleaseSafety() {
   critic_.reset();
   return std::move(safety_);
 }
@@ -585,15 +869,13 @@ absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions&
   const std::clock_t cpu_start = std::clock();
   QFilterRecipeResult result;
   const int n_env = options.num_envs;
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> probe,
-                          sim::DoubleIntegrator1D::Create(options.env));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::VecEnv> venv,
-                          sim::VecEnv::Create(DiFactory(options.env), {n_env, options.seed}));
+                          sim::VecEnv::Create(RecipeEnvFactory(options), {n_env, options.seed}));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::TrainContext> ctx,
                           rl::TrainContext::Create(venv.get(), options.total_steps));
-  rl::Sac& task = trainer->task();
-  rl::Sac& safe_agent = trainer->safety();
-  const sim::Space& act_space = probe->action_space();
+  rl::OffPolicyAlgorithm& task = trainer->task();
+  rl::OffPolicyAlgorithm& safe_agent = trainer->safety();
+  const sim::Space& act_space = safe_agent.action_space();
 
   // ---- 1. Co-training: behaviour actions here, learning in the trainer. ----
   core::RandomStream behaviour_rng(core::DeriveSeed(options.seed, kBehaviourStream));
@@ -630,9 +912,14 @@ absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions&
 
   while (ctx->steps() < options.total_steps) {
     obs_before = ctx->observations();
-    if (ctx->steps() < task.options().learning_starts) {
+    if (ctx->steps() < task.schedule().learning_starts) {
       env_actions.resize(act_space.dim(), n_env);
       for (int i = 0; i < n_env; ++i) {
+        if (act_space.is_discrete()) {
+          env_actions(0, i) = static_cast<double>(
+              behaviour_rng.UniformInt(static_cast<uint64_t>(act_space.n)));
+          continue;
+        }
         for (int r = 0; r < act_space.dim(); ++r) {
           env_actions(r, i) = behaviour_rng.Uniform(act_space.low[r], act_space.high[r]);
         }
@@ -645,12 +932,16 @@ absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions&
           if (use_safety[static_cast<size_t>(i)] != 0) env_actions.col(i) = safe_actions.col(i);
         }
       }
-      if (options.filter_during_training && ctx->steps() > safe_agent.options().learning_starts) {
+      if (options.filter_during_training &&
+          ctx->steps() > safe_agent.schedule().learning_starts) {
         for (int i = 0; i < n_env; ++i) {
           col_obs = obs_before.col(i);
           col_act = env_actions.col(i);
           train_filter.Filter(col_obs, col_act, &col_out);
-          env_actions.col(i) = col_out.cwiseMax(act_space.low).cwiseMin(act_space.high);
+          env_actions.col(i) = act_space.is_discrete()
+                                   ? col_out
+                                   : Eigen::VectorXd(
+                                         col_out.cwiseMax(act_space.low).cwiseMin(act_space.high));
         }
       }
     }
@@ -722,23 +1013,111 @@ absl::StatusOr<safety::Eps2Result> SearchDoubleIntegratorEps2(
   return safety::SearchEps2(critic_t0, rollout, sample_start, alg1);
 }
 
+int RecipeStateDim(const QFilterRecipeOptions& options) {
+  switch (options.env_kind) {
+    case RecipeEnvKind::kDubinsCar:
+      return 3;
+    case RecipeEnvKind::kSoftLimb:
+      return 4;
+    case RecipeEnvKind::kDoubleIntegrator:
+      break;
+  }
+  return 2;
+}
+
+absl::StatusOr<safety::Eps2Result> SearchRecipeEps2(safety::SafetyCritic* critic,
+                                                    const QFilterRecipeOptions& options,
+                                                    const safety::Alg1Options& alg1_in,
+                                                    const std::function<bool()>& cancelled) {
+  if (critic == nullptr) return absl::InvalidArgumentError("SearchRecipeEps2: no critic");
+  safety::Alg1Options alg1 = alg1_in;
+  alg1.t_max = EnvMaxSteps(options);
+  const bool default_box = alg1.state_low.size() == 0;
+  if (options.env_kind == RecipeEnvKind::kDoubleIntegrator) {
+    const sim::DoubleIntegrator1DOptions& e = options.env;
+    if (default_box) {
+      alg1.state_low = VectorOf({-e.max_position, -e.max_velocity});
+      alg1.state_high = -alg1.state_low;
+    }
+    return SearchDoubleIntegratorEps2(critic, e, alg1, cancelled);
+  }
+  COSAFE_ASSIGN_OR_RETURN(SignedDistanceModel d, SignedDistanceOf(options));
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::Env> state_env, MakeRecipeEnv(options));
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::Env> rollout_env, MakeRecipeEnv(options));
+  EnvStateCritic::Lift lift;
+  Eigen::VectorXd low, high;
+  double h = 1e-3;
+  if (options.env_kind == RecipeEnvKind::kDubinsCar) {
+    const double a = options.dubins.arena_half_width - 1e-9;
+    low = VectorOf({-a, -a, -M_PI});
+    high = -low;
+    if (default_box) {
+      const double p = options.dubins.max_position;
+      alg1.state_low = VectorOf({-p, -p, -M_PI});
+      alg1.state_high = -alg1.state_low;
+    }
+  } else {
+    // Soft limb: (theta, theta_dot) in deg, deg/s; coils at ambient.
+    const double t = options.soft_limb.unsafe_angle_deg / std::sqrt(2.0);
+    constexpr double kRateBox = 30.0;  // deg/s
+    low = VectorOf({-t, -t, -kRateBox, -kRateBox});
+    high = -low;
+    if (default_box) {
+      alg1.state_low = VectorOf({-2 * t, -2 * t, -4 * kRateBox, -4 * kRateBox});
+      alg1.state_high = -alg1.state_low;
+    }
+    const double ambient = options.soft_limb.ambient_c;
+    lift = [ambient](const Eigen::VectorXd& s4) {
+      Eigen::VectorXd s(sim::SoftLimb::kStateDim);
+      s << s4, ambient, ambient, ambient, ambient;
+      return s;
+    };
+    h = 1e-2;
+  }
+  EnvStateCritic state_critic(critic, std::move(state_env), lift, h);
+  const int t_max = alg1.t_max;
+  Eigen::VectorXd r_obs, r_act;
+  sim::StepResult r_step;
+  const safety::RolloutFn rollout = [&](const Eigen::VectorXd& x) -> absl::StatusOr<int> {
+    if (cancelled && cancelled()) return absl::CancelledError("Alg. 1 search cancelled");
+    COSAFE_RETURN_IF_ERROR(rollout_env->SetState(lift ? lift(x) : x, &r_obs));
+    // A start in X_unsafe is a failure whatever happens next: length 0.
+    if (d.of_observation(r_obs) <= 0.0) return 0;
+    int length = 0;
+    for (;;) {
+      critic->SafeAction(r_obs, &r_act);
+      COSAFE_RETURN_IF_ERROR(rollout_env->Step(r_act, &r_step));
+      ++length;
+      r_obs = r_step.observation;
+      if (r_step.terminated || r_step.truncated) break;
+    }
+    return r_step.info.unsafe ? std::min(length, t_max - 1) : std::max(length, t_max);
+  };
+  return safety::SearchEps2(state_critic, rollout, safety::UniformBoxSampler(low, high), alg1);
+}
+
 absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRecipeResult* out,
-                                 const QFilterProgressCallback& callback) {
+                                 const QFilterProgressCallback& callback,
+                                 const std::vector<WrappedPolicy>& wrapped) {
   COSAFE_RETURN_IF_ERROR(ValidateQFilterRecipeOptions(options));
   if (out == nullptr || out->task_agent == nullptr || out->safety_agent == nullptr) {
     return absl::InvalidArgumentError(
         "FinishQFilterRecipe: result must hold the trained task and safety agents");
   }
+  const bool di = options.env_kind == RecipeEnvKind::kDoubleIntegrator;
+  if (di && !wrapped.empty()) {
+    return absl::InvalidArgumentError(
+        "FinishQFilterRecipe: wrapped policies (Table 3.2) are for the Dubins car");
+  }
   QFilterRecipeResult& result = *out;
   const Clock::time_point start = Clock::now();
   const sim::DoubleIntegrator1DOptions& env_opts = options.env;
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> probe,
-                          sim::DoubleIntegrator1D::Create(env_opts));
-  const sim::Space& act_space = probe->action_space();
-  rl::Sac& task = *result.task_agent;
-  rl::Sac& safe_agent = *result.safety_agent;
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SacSafetyCritic> critic,
-                          SacSafetyCritic::Create(&safe_agent));
+  const int max_steps = EnvMaxSteps(options);
+  rl::OffPolicyAlgorithm& task = *result.task_agent;
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<safety::SafetyCritic> critic,
+                          MakeAgentCritic(result.safety_agent.get()));
+  COSAFE_ASSIGN_OR_RETURN(SignedDistanceModel d, SignedDistanceOf(options));
+  const sim::Space act_space = result.safety_agent->action_space();
   const auto report = [&](absl::string_view phase, int64_t done, int64_t total) {
     if (!callback) return;
     QFilterProgress p;
@@ -759,15 +1138,20 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
 
   // ---- 2. Alg. 1 at t = 0 ----------------------------------------------------
   const Clock::time_point alg1_start = Clock::now();
-  StateAtTimeCritic critic_t0(critic.get(), 0.0);
   safety::Alg1Options alg1 = options.alg1;
-  alg1.t_max = env_opts.max_steps;
   alg1.seed = core::DeriveSeed(options.seed, kAlg1Stream);
-  alg1.state_low = Eigen::Vector2d(-env_opts.max_position, -env_opts.max_velocity);
-  alg1.state_high = Eigen::Vector2d(env_opts.max_position, env_opts.max_velocity);
   report("alg1", 0, alg1.restarts);
   if (options.run_alg1) {
-    COSAFE_ASSIGN_OR_RETURN(result.alg1, SearchDoubleIntegratorEps2(critic.get(), env_opts, alg1));
+    absl::StatusOr<safety::Eps2Result> found = SearchRecipeEps2(critic.get(), options, alg1);
+    if (found.ok()) {
+      result.alg1 = std::move(*found);
+    } else if (found.status().code() == absl::StatusCode::kFailedPrecondition) {
+      result.alg1_no_safe_set = true;
+      result.alg1_message = std::string(found.status().message());
+      result.alg1 = safety::Eps2Result{};
+    } else {
+      return found.status();
+    }
   }
   result.alg1_seconds = SecondsSince(alg1_start);
   result.eps2 = std::isnan(options.eps2_override) ? result.alg1.eps2 : options.eps2_override;
@@ -775,10 +1159,14 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
 
   // ---- 3. Evaluation -------------------------------------------------------
   const Clock::time_point eval_start = Clock::now();
-  const safety::DoubleIntegratorSafeSetOptions set = SafeSetOf(env_opts);
-  {
+  QFilterRecipeOptions eval_options = options;
+  eval_options.dubins.random_start = false;  // evaluation starts in the start square
+  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::Env> eval_env, MakeRecipeEnv(eval_options));
+  if (di) {
+    const safety::DoubleIntegratorSafeSetOptions set = SafeSetOf(env_opts);
+    StateAtTimeCritic critic_t0(critic.get(), 0.0);
     core::RandomStream start_rng(options.eval_seed);
-    Eigen::VectorXd s(2);
+    Eigen::VectorXd s(2), obs;
     int64_t draws = 0;
     while (static_cast<int>(result.eval_start_states.size()) < options.eval_episodes) {
       if (++draws > 1'000'000) {
@@ -788,7 +1176,8 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
       }
       s[0] = start_rng.Uniform(-env_opts.safe_position, env_opts.safe_position);
       s[1] = start_rng.Uniform(-env_opts.safe_velocity, env_opts.safe_velocity);
-      if (probe->SignedDistance(s[0], s[1]) <= 0.0) continue;
+      COSAFE_RETURN_IF_ERROR(eval_env->SetState(s, &obs));
+      if (d.of_observation(obs) <= 0.0) continue;
       bool accept = true;
       switch (options.eval_starts) {
         case EvalStarts::kLearnedSafeSet:
@@ -802,9 +1191,16 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
       }
       if (accept) result.eval_start_states.push_back(s);
     }
+  } else {
+    // The env's own start distribution (the Dubins start square, the limb
+    // near rest), one Reset seed per episode.
+    Eigen::VectorXd obs;
+    for (int k = 0; k < options.eval_episodes; ++k) {
+      COSAFE_RETURN_IF_ERROR(
+          eval_env->Reset(core::DeriveSeed(options.eval_seed, static_cast<uint64_t>(k) + 100), &obs));
+      result.eval_start_states.push_back(eval_env->State());
+    }
   }
-  COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> eval_env,
-                          sim::DoubleIntegrator1D::Create(env_opts));
   Eigen::MatrixXd obs_m, act_m;
   const PolicyFn task_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
     obs_m = obs;
@@ -812,75 +1208,92 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
     *a = act_m.col(0);
     return absl::OkStatus();
   };
-  safety::QSafetyFilter filter(critic.get(), result.eps2);
   Eigen::VectorXd u_task;
-  const PolicyFn filtered_policy = [&](const Eigen::VectorXd& obs,
-                                       Eigen::VectorXd* a) -> absl::Status {
-    COSAFE_RETURN_IF_ERROR(task_policy(obs, &u_task));
-    filter.Filter(obs, u_task, a);
-    return absl::OkStatus();
+  const auto filtered_by = [&](const PolicyFn& base, safety::QSafetyFilter& f) {
+    return PolicyFn([&base, &f, &u_task, &act_space](const Eigen::VectorXd& obs,
+                                                     Eigen::VectorXd* a) -> absl::Status {
+      COSAFE_RETURN_IF_ERROR(base(obs, &u_task));
+      f.Filter(obs, u_task, a);
+      if (!act_space.is_discrete()) *a = a->cwiseMax(act_space.low).cwiseMin(act_space.high);
+      return absl::OkStatus();
+    });
+  };
+  const auto evaluate_filtered = [&](absl::string_view name, const PolicyFn& base,
+                                     double eps2) -> absl::StatusOr<PolicyEval> {
+    safety::QSafetyFilter f(critic.get(), eps2);
+    COSAFE_ASSIGN_OR_RETURN(PolicyEval e, EvaluatePolicy(name, *eval_env, max_steps,
+                                                         result.eval_start_states,
+                                                         filtered_by(base, f)));
+    e.interventions = f.interventions();
+    e.decisions = f.decisions();
+    e.nonfinite_replaced = f.nonfinite_replacements();
+    return e;
   };
   const PolicyFn safe_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
     critic->SafeAction(obs, a);
     return absl::OkStatus();
   };
-  report("eval", 0, 4);
-  COSAFE_ASSIGN_OR_RETURN(result.filtered, EvaluatePolicy("filtered", *eval_env,
-                                                          result.eval_start_states,
-                                                          filtered_policy));
-  result.filtered.interventions = filter.interventions();
-  result.filtered.decisions = filter.decisions();
-  result.filtered.nonfinite_replaced = filter.nonfinite_replacements();
-  report("eval", 1, 4);
-  COSAFE_ASSIGN_OR_RETURN(result.task, EvaluatePolicy("task", *eval_env,
-                                                      result.eval_start_states, task_policy));
-  report("eval", 2, 4);
-  COSAFE_ASSIGN_OR_RETURN(result.safe, EvaluatePolicy("safe", *eval_env,
-                                                      result.eval_start_states, safe_policy));
-  report("eval", 3, 4);
-  safety::QSafetyFilter filter0(critic.get(), 0.0);
-  const PolicyFn filtered0_policy = [&](const Eigen::VectorXd& obs,
-                                        Eigen::VectorXd* a) -> absl::Status {
-    COSAFE_RETURN_IF_ERROR(task_policy(obs, &u_task));
-    filter0.Filter(obs, u_task, a);
-    return absl::OkStatus();
-  };
-  COSAFE_ASSIGN_OR_RETURN(result.filtered_eps0, EvaluatePolicy("filter0", *eval_env,
-                                                               result.eval_start_states,
-                                                               filtered0_policy));
-  result.filtered_eps0.interventions = filter0.interventions();
-  result.filtered_eps0.decisions = filter0.decisions();
-  result.filtered_eps0.nonfinite_replaced = filter0.nonfinite_replacements();
   // Any task policy: uniform random actions (the same stream for both runs).
   core::RandomStream random_rng;
   const PolicyFn random_policy = [&](const Eigen::VectorXd& obs,
                                      Eigen::VectorXd* a) -> absl::Status {
     (void)obs;
     a->resize(act_space.dim());
+    if (act_space.is_discrete()) {
+      (*a)[0] = static_cast<double>(random_rng.UniformInt(static_cast<uint64_t>(act_space.n)));
+      return absl::OkStatus();
+    }
     for (int r = 0; r < act_space.dim(); ++r) {
       (*a)[r] = random_rng.Uniform(act_space.low[r], act_space.high[r]);
     }
     return absl::OkStatus();
   };
-  safety::QSafetyFilter random_filter(critic.get(), result.eps2);
-  const PolicyFn random_filtered_policy = [&](const Eigen::VectorXd& obs,
-                                              Eigen::VectorXd* a) -> absl::Status {
-    COSAFE_RETURN_IF_ERROR(random_policy(obs, &u_task));
-    random_filter.Filter(obs, u_task, a);
-    return absl::OkStatus();
-  };
+  const int64_t eval_total = 6 + static_cast<int64_t>(options.sweep_eps2.size()) +
+                             2 * static_cast<int64_t>(wrapped.size());
+  int64_t eval_done = 0;
+  report("eval", eval_done, eval_total);
+  COSAFE_ASSIGN_OR_RETURN(result.filtered, evaluate_filtered("filtered", task_policy, result.eps2));
+  report("eval", ++eval_done, eval_total);
+  COSAFE_ASSIGN_OR_RETURN(result.task, EvaluatePolicy("task", *eval_env, max_steps,
+                                                      result.eval_start_states, task_policy));
+  report("eval", ++eval_done, eval_total);
+  COSAFE_ASSIGN_OR_RETURN(result.safe, EvaluatePolicy("safe", *eval_env, max_steps,
+                                                      result.eval_start_states, safe_policy));
+  report("eval", ++eval_done, eval_total);
+  COSAFE_ASSIGN_OR_RETURN(result.filtered_eps0, evaluate_filtered("filter0", task_policy, 0.0));
+  report("eval", ++eval_done, eval_total);
   random_rng.Seed(core::DeriveSeed(options.eval_seed, 1));
-  COSAFE_ASSIGN_OR_RETURN(result.random_task, EvaluatePolicy("random", *eval_env,
-                                                             result.eval_start_states,
-                                                             random_policy));
+  COSAFE_ASSIGN_OR_RETURN(result.random_task,
+                          EvaluatePolicy("random", *eval_env, max_steps, result.eval_start_states,
+                                         random_policy));
+  report("eval", ++eval_done, eval_total);
   random_rng.Seed(core::DeriveSeed(options.eval_seed, 1));
-  COSAFE_ASSIGN_OR_RETURN(result.random_filtered, EvaluatePolicy("random_f", *eval_env,
-                                                                 result.eval_start_states,
-                                                                 random_filtered_policy));
-  result.random_filtered.interventions = random_filter.interventions();
-  result.random_filtered.decisions = random_filter.decisions();
-  result.random_filtered.nonfinite_replaced = random_filter.nonfinite_replacements();
-  // Recorded episodes of pi_filter and of the unfiltered task policy.
+  COSAFE_ASSIGN_OR_RETURN(result.random_filtered,
+                          evaluate_filtered("random_f", random_policy, result.eps2));
+  report("eval", ++eval_done, eval_total);
+  // Fig. 3.5: the filtered task policy at each eps2.
+  for (const double eps2 : options.sweep_eps2) {
+    COSAFE_ASSIGN_OR_RETURN(PolicyEval e, evaluate_filtered("sweep", task_policy, eps2));
+    result.sweep_eps2.push_back(eps2);
+    result.sweep.push_back(std::move(e));
+    report("eval", ++eval_done, eval_total);
+  }
+  // Table 3.2: task policies trained without the safety agent.
+  for (const WrappedPolicy& w : wrapped) {
+    if (!w.act) return absl::InvalidArgumentError(absl::StrCat("wrapped policy '", w.name, "' has no act"));
+    QFilterRecipeResult::Wrapped row;
+    row.name = w.name;
+    const PolicyFn act = w.act;
+    random_rng.Seed(core::DeriveSeed(options.eval_seed, 2));
+    COSAFE_ASSIGN_OR_RETURN(row.unfiltered, EvaluatePolicy(w.name, *eval_env, max_steps,
+                                                           result.eval_start_states, act));
+    report("eval", ++eval_done, eval_total);
+    COSAFE_ASSIGN_OR_RETURN(row.filtered, evaluate_filtered(w.name, act, result.eps2));
+    report("eval", ++eval_done, eval_total);
+    result.wrapped.push_back(std::move(row));
+  }
+  // Recorded episodes of pi_filter and of the unfiltered task policy:
+  // frames (obs[0], obs[1], u[0], intervened).
   {
     safety::QSafetyFilter rec_filter(critic.get(), result.eps2);
     Eigen::VectorXd rec_obs, u, u_applied;
@@ -900,6 +1313,9 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
           if (filtered) {
             const int64_t before = rec_filter.interventions();
             rec_filter.Filter(rec_obs, u, &u_applied);
+            if (!act_space.is_discrete()) {
+              u_applied = u_applied.cwiseMax(act_space.low).cwiseMin(act_space.high);
+            }
             intervened = rec_filter.interventions() != before;
           } else {
             u_applied = u;
@@ -916,16 +1332,22 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
     }
   }
   result.eval_seconds = SecondsSince(eval_start);
-  report("eval", 4, 4);
+  report("eval", eval_total, eval_total);
 
-  // ---- 4. Fig. 3.4 ---------------------------------------------------------
-  result.grid = MakeGrid(*critic, env_opts, env_opts.max_position, env_opts.max_velocity,
-                         options.grid_nx, options.grid_nv);
-  result.box_grid = MakeGrid(*critic, env_opts, env_opts.safe_position, env_opts.safe_velocity,
-                             options.box_grid_nx, options.box_grid_nv);
-  result.learned_eps0 = ComputeSafeSetStats(result.box_grid, 0.0);
-  result.learned_eps2 = ComputeSafeSetStats(result.box_grid, result.eps2);
-  result.learned_conservative = ComputeSafeSetStats(result.box_grid, options.conservative_eps2);
+  // ---- 4. Fig. 3.4 (double integrator) ---------------------------------------
+  if (di) {
+    auto* sac_critic = dynamic_cast<SacSafetyCritic*>(critic.get());
+    if (sac_critic == nullptr) {
+      return absl::InvalidArgumentError("Fig. 3.4 grids need a SAC safety agent");
+    }
+    result.grid = MakeGrid(*sac_critic, env_opts, env_opts.max_position, env_opts.max_velocity,
+                           options.grid_nx, options.grid_nv);
+    result.box_grid = MakeGrid(*sac_critic, env_opts, env_opts.safe_position,
+                               env_opts.safe_velocity, options.box_grid_nx, options.box_grid_nv);
+    result.learned_eps0 = ComputeSafeSetStats(result.box_grid, 0.0);
+    result.learned_eps2 = ComputeSafeSetStats(result.box_grid, result.eps2);
+    result.learned_conservative = ComputeSafeSetStats(result.box_grid, options.conservative_eps2);
+  }
   report("done", 1, 1);
   return absl::OkStatus();
 }

@@ -53,6 +53,24 @@
 //      set, and their coverage of it).
 // Cells are sampled at their centres (never on a face of the box, which is
 // unsafe). The whole recipe is single-threaded and deterministic for a seed.
+//
+// The same recipe runs on the other environments of ch. 3 (env_kind):
+//  * the Dubins car (§3.6.1.2, Tables 3.1-3.2, Fig. 3.5): SAC agents; Alg. 1
+//    over the state (x, y, theta) at t = 0 (EnvStateCritic: the observation
+//    comes from the env's SetState, grad V by central differences); the
+//    evaluation starts are the env's own Reset starts (the start square);
+//    after the standard policies, the filtered policy for every eps2 of
+//    sweep_eps2 (Fig. 3.5) and, for Table 3.2, any task policies handed to
+//    FinishQFilterRecipe (trained without the safety agent);
+//  * the soft limb (§3.7): discrete actions, so both agents are DQN (eq. 3.6
+//    and the gate as for SAC; DqnSafetyCritic for eq. 3.5); the evaluation
+//    is done by the caller with soft_limb_eval.h (the diamond sequence).
+// reward_kind kRisk turns the safety agent into Recovery RL's [47] risk
+// critic and recovery policy: its reward is -c(x') (1 on entering X_unsafe,
+// where the episode ends), so Q = -Q_risk with Q_risk the discounted
+// probability of a future violation (gamma = gamma_risk), no eq. 3.6 loss,
+// and the switch Q_risk(x, pi_task(x)) > eps_risk is eq. 3.5 with
+// eps2 = -eps_risk, applied while training as Recovery RL does.
 #pragma once
 
 #include <cstdint>
@@ -68,12 +86,16 @@
 #include "absl/strings/string_view.h"
 #include "libs/nn/mlp.h"
 #include "libs/rl/algorithm.h"
+#include "libs/rl/dqn.h"
 #include "libs/rl/replay_buffer.h"
 #include "libs/rl/off_policy.h"
 #include "libs/rl/sac.h"
 #include "libs/safety/q_filter.h"
 #include "libs/safety/safety_reward.h"
 #include "libs/sim/double_integrator_1d.h"
+#include "libs/sim/dubins_car.h"
+#include "libs/sim/env.h"
+#include "libs/sim/soft_limb.h"
 #include "libs/sim/vec_env.h"
 
 namespace cosafe::experiment {
@@ -142,8 +164,48 @@ class StateAtTimeCritic final : public safety::SafetyCritic {
   Eigen::VectorXd obs_, grad_obs_;
 };
 
+// A SafetyCritic on a physical state for any environment: maps state s to
+// the observation the env reports after SetState(lift(s)) (t = 0), and
+// differentiates V by central differences (step `h` per element, state
+// units) since the map is not differentiable in closed form in general
+// (e.g. the Dubins car's [cos theta, sin theta]), one-sided where a probe
+// leaves the states SetState accepts (0 when both do). Alg. 1 uses it on the
+// Dubins car and the soft limb. `lift` (optional) expands s to the env's
+// full state (the limb's coil temperatures). Not thread-safe.
+class EnvStateCritic final : public safety::SafetyCritic {
+ public:
+  using Lift = std::function<Eigen::VectorXd(const Eigen::VectorXd&)>;
+  // `obs_critic` must outlive this object; `env` is owned.
+  EnvStateCritic(safety::SafetyCritic* obs_critic, std::unique_ptr<sim::Env> env, Lift lift,
+                 double h)
+      : critic_(obs_critic), env_(std::move(env)), lift_(std::move(lift)), h_(h) {}
+  double Q(const Eigen::VectorXd& s, const Eigen::VectorXd& u) override;
+  void SafeAction(const Eigen::VectorXd& s, Eigen::VectorXd* u) override;
+  double V(const Eigen::VectorXd& s) override;
+  void GradV(const Eigen::VectorXd& s, Eigen::VectorXd* g) override;
+
+ private:
+  // The observation of state s (NaN-filled when SetState refuses it).
+  const Eigen::VectorXd& Obs(const Eigen::VectorXd& s);
+  safety::SafetyCritic* critic_;
+  std::unique_ptr<sim::Env> env_;
+  Lift lift_;
+  double h_;
+  Eigen::VectorXd obs_, probe_;
+};
+
 // ---------------------------------------------------------------------------
 // Options.
+
+// The environment the recipe runs on (thesis §3.6.1.1, §3.6.1.2, §3.7).
+enum class RecipeEnvKind : int8_t { kDoubleIntegrator, kDubinsCar, kSoftLimb };
+absl::string_view RecipeEnvKindName(RecipeEnvKind kind);
+
+// The safety agent's reward (see the file comment).
+enum class SafetyRewardKind : int8_t {
+  kRSafe,  // eq. 3.3 with l(x) of eq. 3.4: the thesis's safety agent (default)
+  kRisk,   // -c(x'): Recovery RL's risk critic [47], Q = -Q_risk
+};
 
 // Where evaluation episodes start (uniform rejection sampling in the open
 // safe box, then SetState with t = 0).
@@ -158,7 +220,11 @@ absl::string_view EvalStartsName(EvalStarts s);
 // and buffers to fit the quickstart budget; see the .cc for each field).
 rl::SacOptions DefaultTaskSacOptions();
 rl::SacOptions DefaultSafetySacOptions();
-// The recipe's Alg. 1 defaults: 20 restarts, unit-gradient steps of 0.2
+// The soft limb's DQN agents (SB3's DQN with a target sync every 1000 env
+// steps and a faster epsilon decay for the short budget; see the .cc).
+rl::DqnOptions DefaultTaskDqnOptions();
+rl::DqnOptions DefaultSafetyDqnOptions();
+// The recipe's Alg. 1 defaults: 20 restarts (100000 start draws each), unit-gradient steps of 0.2
 // state units (normalize_gradient; see the .cc for why not the raw
 // gradient), tolerance 0.01 in V units, at most 200 iterations.
 safety::Alg1Options DefaultRecipeAlg1Options();
@@ -169,6 +235,12 @@ struct QFilterRecipeOptions {
   // terminate_on_unsafe must be true (§3.4.1) and random_start true (the
   // training starts are uniform in the safe box).
   sim::DoubleIntegrator1DOptions env;
+  RecipeEnvKind env_kind = RecipeEnvKind::kDoubleIntegrator;  // default the double integrator
+  // env_kind kDubinsCar: terminate_on_unsafe must be true. Default §3.6.1.2.
+  sim::DubinsCarOptions dubins;
+  // env_kind kSoftLimb: discrete actions (DQN agents), terminate_on_unsafe
+  // true, hardware_like false (training is on the simulator). Default §3.7.
+  sim::SoftLimbOptions soft_limb;
   int num_envs = 4;                 // training VecEnv instances, >= 1; default 4
   uint64_t seed = 0;                // run seed (envs, agents, behaviour mixing, Alg. 1); default 0
 
@@ -180,6 +252,11 @@ struct QFilterRecipeOptions {
   // unsafe_loss_weight with the field below; normalize_observations must be
   // false (SacSafetyCritic's gradient).
   rl::SacOptions safety = DefaultSafetySacOptions();
+  // The agents on a discrete action space (the soft limb) are DQN; the same
+  // rules as for `safety` apply to safety_dqn.
+  rl::DqnOptions task_dqn = DefaultTaskDqnOptions();
+  rl::DqnOptions safety_dqn = DefaultSafetyDqnOptions();
+  SafetyRewardKind reward_kind = SafetyRewardKind::kRSafe;  // kRisk: Recovery RL; default kRSafe
   safety::SafetyRewardOptions reward;  // eq. 3.3: gamma (0.99) and T (<= 0: env.max_steps); default {0.99, 200}
   double unsafe_loss_weight = 1.0;  // eq. 3.6 weight, >= 0 (0 = ablation: no loss); default 1
   bool gate = true;                 // §3.5.1 gate on the safety buffer (false = ablation); default true
@@ -206,6 +283,10 @@ struct QFilterRecipeOptions {
   int box_grid_nx = 81;             // grid over the safe box |x| <= 2, >= 2; default 81
   int box_grid_nv = 121;            // grid over |v| <= 3, >= 2; default 121
   double conservative_eps2 = 90.0;  // the second contour of Fig. 3.4 (blue), finite; default 90
+
+  // --- Fig. 3.5 (Dubins car): pi_filter evaluated for each of these
+  // thresholds (finite) from the same starts; default none.
+  std::vector<double> sweep_eps2;
 
   // --- progress: a report every this many env steps during training (0 =
   // every vector step), plus one per phase. >= 0; default 5000.
@@ -294,6 +375,11 @@ struct QFilterRecipeResult {
   // Alg. 1.
   safety::Eps2Result alg1;
   double alg1_seconds = 0.0;
+  // Alg. 1 found no start with V_safe > 0 (the critic learned no safe set):
+  // eps2 falls back to 0, the optimal critic's threshold (§3.4.2), so
+  // pi_filter hands every step to pi_safe; alg1_message says why.
+  bool alg1_no_safe_set = false;
+  std::string alg1_message;
   double eps2 = 0.0;                 // used by pi_filter
   // Evaluation (same starts for every policy).
   PolicyEval filtered;
@@ -306,6 +392,17 @@ struct QFilterRecipeResult {
   PolicyEval random_filtered;
   std::vector<Eigen::VectorXd> eval_start_states;
   std::vector<RecipeTrajectory> trajectories;  // eval_trajectories per policy
+  // Fig. 3.5: pi_filter for each options.sweep_eps2 (same order).
+  std::vector<double> sweep_eps2;
+  std::vector<PolicyEval> sweep;
+  // Table 3.2: each WrappedPolicy handed to FinishQFilterRecipe, unfiltered
+  // and filtered by eq. 3.5 with eps2 (same starts, same random streams).
+  struct Wrapped {
+    std::string name;
+    PolicyEval unfiltered;
+    PolicyEval filtered;
+  };
+  std::vector<Wrapped> wrapped;
   double eval_seconds = 0.0;
   // Fig. 3.4.
   ValueGrid grid;                    // [-4, 4] x [-5, 5]
@@ -315,9 +412,10 @@ struct QFilterRecipeResult {
   SafeSetStats learned_conservative; // V > conservative_eps2
   double total_seconds = 0.0;
   double total_cpu_seconds = 0.0;    // process CPU time over the recipe (std::clock)
-  // The trained agents (for checkpoints, the policy server and reports).
-  std::unique_ptr<rl::Sac> task_agent;
-  std::unique_ptr<rl::Sac> safety_agent;
+  // The trained agents (for checkpoints, the policy server and reports):
+  // rl::Sac on box actions, rl::Dqn on discrete ones.
+  std::unique_ptr<rl::OffPolicyAlgorithm> task_agent;
+  std::unique_ptr<rl::OffPolicyAlgorithm> safety_agent;
 };
 
 // Step 1's learning side, fed one vector step at a time. The in-process
@@ -352,29 +450,30 @@ class QFilterCoTrainer {
   int64_t vector_steps() const { return vector_steps_; }
   int64_t unsafe_states_fed() const { return unsafe_states_fed_; }
   const rl::EpisodeTracker& episodes() const { return tracker_; }
-  rl::Sac& task() { return *task_; }
-  rl::Sac& safety() { return *safety_; }
+  rl::OffPolicyAlgorithm& task() { return *task_; }
+  rl::OffPolicyAlgorithm& safety() { return *safety_; }
   // The eq. 3.5 critic over the safety agent (valid while this object lives
   // and the agent has not been released).
-  SacSafetyCritic& critic() { return *critic_; }
+  safety::SafetyCritic& critic() { return *critic_; }
   const safety::SafetyRewardOptions& reward() const { return reward_; }
 
   // Hands the trained agents over (for FinishQFilterRecipe); the trainer is
   // unusable afterwards.
-  std::unique_ptr<rl::Sac> ReleaseTask();
-  std::unique_ptr<rl::Sac> ReleaseSafety();
+  std::unique_ptr<rl::OffPolicyAlgorithm> ReleaseTask();
+  std::unique_ptr<rl::OffPolicyAlgorithm> ReleaseSafety();
 
  private:
   explicit QFilterCoTrainer(const QFilterRecipeOptions& options);
 
   QFilterRecipeOptions options_;
   safety::SafetyRewardOptions reward_;
-  std::unique_ptr<sim::DoubleIntegrator1D> probe_;  // SignedDistance, d_max
+  std::function<double(const Eigen::VectorXd&)> signed_distance_;  // d(x) of an observation
   double d_max_ = 0.0;
-  std::unique_ptr<rl::Sac> task_;
-  std::unique_ptr<rl::Sac> safety_;
-  std::unique_ptr<SacSafetyCritic> critic_;
-  rl::BoxScaler scaler_;
+  int obs_dim_ = 0;
+  int act_dim_ = 0;
+  std::unique_ptr<rl::OffPolicyAlgorithm> task_;
+  std::unique_ptr<rl::OffPolicyAlgorithm> safety_;
+  std::unique_ptr<safety::SafetyCritic> critic_;
   rl::GatedEpisodeTracker gate_;
   rl::EpisodeTracker tracker_;
   std::vector<int> t_step_;
@@ -384,6 +483,27 @@ class QFilterCoTrainer {
   int64_t steps_ = 0;
   int64_t vector_steps_ = 0;
   int64_t unsafe_states_fed_ = 0;
+};
+
+// The recipe's environment (env_kind) as a factory, and one instance.
+sim::EnvFactory RecipeEnvFactory(const QFilterRecipeOptions& options);
+absl::StatusOr<std::unique_ptr<sim::Env>> MakeRecipeEnv(const QFilterRecipeOptions& options);
+// The recipe's horizon T (reward.horizon, else the env's max_steps).
+int RecipeHorizon(const QFilterRecipeOptions& options);
+// An untrained task or safety agent of the recipe (SAC on box actions, DQN
+// on discrete ones), with the seed derived from options.seed and, for the
+// safety agent, eq. 3.6's weight and target set as the file comment says.
+absl::StatusOr<std::unique_ptr<rl::OffPolicyAlgorithm>> MakeRecipeAgent(
+    const QFilterRecipeOptions& options, bool safety_agent);
+// Q_safe over a trained safety agent (SacSafetyCritic or DqnSafetyCritic);
+// the agent must outlive the critic. InvalidArgument for another algorithm.
+absl::StatusOr<std::unique_ptr<safety::SafetyCritic>> MakeAgentCritic(
+    const rl::OffPolicyAlgorithm* agent);
+
+// A task policy for the evaluation of Table 3.2: acts on one observation.
+struct WrappedPolicy {
+  std::string name;  // e.g. "ppo"
+  std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)> act;
 };
 
 // Alg. 1 (thesis §3.5.2, step 2 of the file comment) on the double
@@ -399,11 +519,29 @@ absl::StatusOr<safety::Eps2Result> SearchDoubleIntegratorEps2(
     safety::SafetyCritic* critic, const sim::DoubleIntegrator1DOptions& env,
     const safety::Alg1Options& alg1, const std::function<bool()>& cancelled = nullptr);
 
-// Steps 2-4 of the file comment (Alg. 1, evaluation, Fig. 3.4) on the
-// trained agents in result->task_agent and result->safety_agent; the
+// Alg. 1 on the recipe's environment (SearchDoubleIntegratorEps2 for the
+// double integrator; for the Dubins car over (x, y, theta) at t = 0 with
+// starts uniform in the arena, for the soft limb over (theta, theta_dot)
+// with the coils at ambient temperature and starts uniform in
+// |theta_i| < unsafe angle / sqrt 2, |theta_dot_i| < 30 deg/s); `critic` is
+// on observations. Rollouts follow pi_safe until the episode ends. t_max is
+// the env's T; alg1's state box, when empty, defaults to the absolute
+// bounds (the limb: twice the start box). The state dimension is
+// RecipeStateDim.
+int RecipeStateDim(const QFilterRecipeOptions& options);
+absl::StatusOr<safety::Eps2Result> SearchRecipeEps2(
+    safety::SafetyCritic* critic, const QFilterRecipeOptions& options,
+    const safety::Alg1Options& alg1, const std::function<bool()>& cancelled = nullptr);
+
+// Steps 2-4 of the file comment (Alg. 1, evaluation, Fig. 3.4 on the double
+// integrator, the eps2 sweep and the wrapped policies on the Dubins car) on
+// the trained agents in result->task_agent and result->safety_agent; the
 // training fields already in *result are kept. `callback` may be empty.
+// `wrapped` (Table 3.2) is evaluated unfiltered and filtered; it must be
+// empty on the double integrator.
 absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRecipeResult* result,
-                                 const QFilterProgressCallback& callback);
+                                 const QFilterProgressCallback& callback,
+                                 const std::vector<WrappedPolicy>& wrapped = {});
 
 // Runs steps 1-4 of the file comment. `callback` may be empty.
 absl::StatusOr<QFilterRecipeResult> RunQFilterRecipe(const QFilterRecipeOptions& options,

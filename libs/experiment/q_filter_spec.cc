@@ -22,11 +22,12 @@ absl::Status Prefixed(absl::string_view prefix, const absl::Status& s) {
   return absl::Status(s.code(), absl::StrCat(prefix, ": ", s.message()));
 }
 
-// A SacSafetyCritic that owns its agent.
-class OwningSacCritic final : public safety::SafetyCritic {
+// A safety critic that owns its agent.
+class OwningCritic final : public safety::SafetyCritic {
  public:
-  OwningSacCritic(std::unique_ptr<rl::Sac> sac, std::unique_ptr<SacSafetyCritic> critic)
-      : sac_(std::move(sac)), critic_(std::move(critic)) {}
+  OwningCritic(std::unique_ptr<rl::OffPolicyAlgorithm> agent,
+               std::unique_ptr<safety::SafetyCritic> critic)
+      : agent_(std::move(agent)), critic_(std::move(critic)) {}
   double Q(const Eigen::VectorXd& x, const Eigen::VectorXd& u) override { return critic_->Q(x, u); }
   void SafeAction(const Eigen::VectorXd& x, Eigen::VectorXd* u) override {
     critic_->SafeAction(x, u);
@@ -35,8 +36,8 @@ class OwningSacCritic final : public safety::SafetyCritic {
   void GradV(const Eigen::VectorXd& x, Eigen::VectorXd* g) override { critic_->GradV(x, g); }
 
  private:
-  std::unique_ptr<rl::Sac> sac_;
-  std::unique_ptr<SacSafetyCritic> critic_;
+  std::unique_ptr<rl::OffPolicyAlgorithm> agent_;
+  std::unique_ptr<safety::SafetyCritic> critic_;
 };
 
 std::string ScalarText(const pb::Message& m, const pb::FieldDescriptor* f, int index) {
@@ -113,23 +114,66 @@ void Flatten(const pb::Message& m, const std::string& prefix,
 
 }  // namespace
 
+namespace {
+
+bool IsRecoveryRlSpec(const v1::ExperimentSpec& spec) {
+  const v1::SafetyMode mode = spec.safety().mode();
+  return spec.environment().kind_case() == v1::Environment::kDubinsCar &&
+         spec.algorithm().kind() == v1::ALGORITHM_KIND_RECOVERY_RL &&
+         (mode == v1::SAFETY_MODE_UNSPECIFIED || mode == v1::SAFETY_MODE_NONE) &&
+         spec.algorithm().checkpoint().empty();
+}
+
+}  // namespace
+
 bool IsQFilterRecipeSpec(const v1::ExperimentSpec& spec) {
-  return spec.environment().kind_case() == v1::Environment::kDoubleIntegrator &&
-         spec.algorithm().kind() == v1::ALGORITHM_KIND_SAC &&
-         spec.safety().mode() == v1::SAFETY_MODE_Q_FILTER &&
-         spec.safety().q_filter().agent() == v1::SAFETY_AGENT_KIND_SAC &&
-         spec.safety().q_filter().checkpoint().empty() && spec.algorithm().checkpoint().empty();
+  if (IsRecoveryRlSpec(spec)) return true;
+  if (spec.safety().mode() != v1::SAFETY_MODE_Q_FILTER ||
+      !spec.safety().q_filter().checkpoint().empty() || !spec.algorithm().checkpoint().empty()) {
+    return false;
+  }
+  const v1::SafetyAgentKind agent = spec.safety().q_filter().agent();
+  switch (spec.environment().kind_case()) {
+    case v1::Environment::kDoubleIntegrator:
+    case v1::Environment::kDubinsCar:
+      return spec.algorithm().kind() == v1::ALGORITHM_KIND_SAC && agent == v1::SAFETY_AGENT_KIND_SAC;
+    case v1::Environment::kSoftLimb:
+      return spec.algorithm().kind() == v1::ALGORITHM_KIND_DQN &&
+             agent == v1::SAFETY_AGENT_KIND_DQN &&
+             spec.environment().soft_limb().action_mode() !=
+                 v1::SOFT_LIMB_ACTION_MODE_CONTINUOUS;
+    default:
+      return false;
+  }
 }
 
 absl::StatusOr<QFilterRecipeOptions> ToQFilterRecipeOptions(const v1::ExperimentSpec& spec,
                                                             uint64_t run_seed) {
   if (!IsQFilterRecipeSpec(spec)) {
     return absl::InvalidArgumentError(
-        "not a Q-filter recipe: needs environment.double_integrator, algorithm.kind sac and "
-        "safety.mode q_filter with safety.q_filter.agent sac (no checkpoints)");
+        "not a Q-filter recipe: needs safety.mode q_filter (no checkpoints) with "
+        "environment.double_integrator or dubins_car, algorithm.kind sac and "
+        "safety.q_filter.agent sac; or environment.soft_limb (discrete), algorithm.kind dqn and "
+        "agent dqn; or environment.dubins_car with algorithm.kind recovery_rl");
   }
   QFilterRecipeOptions o;
-  COSAFE_ASSIGN_OR_RETURN(o.env, ToDoubleIntegratorOptions(spec.environment().double_integrator()));
+  const v1::Environment& env = spec.environment();
+  switch (env.kind_case()) {
+    case v1::Environment::kDubinsCar: {
+      o.env_kind = RecipeEnvKind::kDubinsCar;
+      COSAFE_ASSIGN_OR_RETURN(o.dubins, ToDubinsCarOptions(env.dubins_car()));
+      break;
+    }
+    case v1::Environment::kSoftLimb: {
+      o.env_kind = RecipeEnvKind::kSoftLimb;
+      COSAFE_ASSIGN_OR_RETURN(o.soft_limb, ToSoftLimbOptions(env.soft_limb()));
+      break;
+    }
+    default: {
+      COSAFE_ASSIGN_OR_RETURN(o.env, ToDoubleIntegratorOptions(env.double_integrator()));
+      break;
+    }
+  }
   if (spec.has_num_envs()) o.num_envs = spec.num_envs();
   o.seed = run_seed;
   const std::vector<v1::CurriculumStage> stages = Stages(spec);
@@ -137,24 +181,65 @@ absl::StatusOr<QFilterRecipeOptions> ToQFilterRecipeOptions(const v1::Experiment
     return absl::InvalidArgumentError("budget.stages: the Q-filter recipe has one training stage");
   }
   if (spec.budget().has_total_steps()) o.total_steps = spec.budget().total_steps();
-  o.task = internal::FillSacOver(spec.algorithm().sac(), 0, DefaultTaskSacOptions());
-  COSAFE_RETURN_IF_ERROR(Prefixed("algorithm.sac", rl::ValidateSacOptions(o.task)));
-  const v1::QFilter& qf = spec.safety().q_filter();
-  rl::SacOptions safety_base = DefaultSafetySacOptions();
-  o.safety = internal::FillSacOver(qf.sac(), 0, safety_base);
-  COSAFE_ASSIGN_OR_RETURN(o.reward, ToSafetyRewardOptions(qf, spec.environment()));
-  o.safety.gamma = o.reward.gamma;
-  COSAFE_RETURN_IF_ERROR(Prefixed("safety.q_filter.sac", rl::ValidateSacOptions(o.safety)));
-  COSAFE_ASSIGN_OR_RETURN(const QFilterSettings settings, ToQFilterSettings(qf, spec.environment()));
-  o.gate = settings.gate;
-  o.unsafe_loss_weight = settings.unsafe_loss_weight;
-  o.filter_during_training = settings.filter_during_training;
-  if (qf.eps2().source_case() == v1::Eps2::kFixed) {
-    COSAFE_ASSIGN_OR_RETURN(const Eps2Setting eps2, ToEps2Setting(qf.eps2(), spec.environment(), 0));
+  const int env_max_steps = DescribeEnvironment(env).max_steps;
+  if (IsRecoveryRlSpec(spec)) {
+    // Recovery RL [47] (see q_filter_recipe.h): the recovery agent is the
+    // safety agent with the risk reward, switching at eps_risk during
+    // training and evaluation; no Alg. 1, no eq. 3.6, no behaviour mix.
+    const v1::RecoveryRlHyperparameters& rr = spec.algorithm().recovery_rl();
+    o.reward_kind = SafetyRewardKind::kRisk;
+    o.task = internal::FillSacOver(rr.task(), 0, DefaultTaskSacOptions());
+    COSAFE_RETURN_IF_ERROR(Prefixed("algorithm.recovery_rl.task", rl::ValidateSacOptions(o.task)));
+    o.safety = internal::FillSacOver(rr.recovery(), 0, DefaultSafetySacOptions());
+    if (!rr.risk_net_arch().empty()) {
+      o.safety.net_arch.assign(rr.risk_net_arch().begin(), rr.risk_net_arch().end());
+    }
+    o.reward.gamma = rr.has_gamma_risk() ? rr.gamma_risk() : 0.8;
+    o.reward.horizon = env_max_steps;
+    o.safety.gamma = o.reward.gamma;
+    COSAFE_RETURN_IF_ERROR(
+        Prefixed("algorithm.recovery_rl.recovery", rl::ValidateSacOptions(o.safety)));
+    if (rr.offline_steps() > 0) {
+      return absl::UnimplementedError(
+          "algorithm.recovery_rl.offline_steps: offline pre-training of Q_risk on a violation "
+          "dataset is not implemented (the risk critic learns online; leave it 0)");
+    }
+    const double eps_risk = rr.has_eps_risk() ? rr.eps_risk() : 0.3;
+    o.unsafe_loss_weight = 0.0;
+    o.gate = false;
+    o.behaviour_safety_mix = 0.0;
+    o.filter_during_training = true;
+    o.train_eps2 = -eps_risk;
     o.run_alg1 = false;
-    o.eps2_override = eps2.fixed;
+    o.eps2_override = -eps_risk;
   } else {
-    o.alg1 = internal::FillAlg1Over(qf.eps2().alg1(), DefaultRecipeAlg1Options());
+    const v1::QFilter& qf = spec.safety().q_filter();
+    COSAFE_ASSIGN_OR_RETURN(o.reward, ToSafetyRewardOptions(qf, env));
+    if (o.env_kind == RecipeEnvKind::kSoftLimb) {
+      o.task_dqn = internal::FillDqnOver(spec.algorithm().dqn(), 0, DefaultTaskDqnOptions());
+      COSAFE_RETURN_IF_ERROR(Prefixed("algorithm.dqn", rl::ValidateDqnOptions(o.task_dqn)));
+      o.safety_dqn = internal::FillDqnOver(qf.dqn(), 0, DefaultSafetyDqnOptions());
+      o.safety_dqn.gamma = o.reward.gamma;
+      COSAFE_RETURN_IF_ERROR(
+          Prefixed("safety.q_filter.dqn", rl::ValidateDqnOptions(o.safety_dqn)));
+    } else {
+      o.task = internal::FillSacOver(spec.algorithm().sac(), 0, DefaultTaskSacOptions());
+      COSAFE_RETURN_IF_ERROR(Prefixed("algorithm.sac", rl::ValidateSacOptions(o.task)));
+      o.safety = internal::FillSacOver(qf.sac(), 0, DefaultSafetySacOptions());
+      o.safety.gamma = o.reward.gamma;
+      COSAFE_RETURN_IF_ERROR(Prefixed("safety.q_filter.sac", rl::ValidateSacOptions(o.safety)));
+    }
+    COSAFE_ASSIGN_OR_RETURN(const QFilterSettings settings, ToQFilterSettings(qf, env));
+    o.gate = settings.gate;
+    o.unsafe_loss_weight = settings.unsafe_loss_weight;
+    o.filter_during_training = settings.filter_during_training;
+    if (qf.eps2().source_case() == v1::Eps2::kFixed) {
+      COSAFE_ASSIGN_OR_RETURN(const Eps2Setting eps2, ToEps2Setting(qf.eps2(), env, 0));
+      o.run_alg1 = false;
+      o.eps2_override = eps2.fixed;
+    } else {
+      o.alg1 = internal::FillAlg1Over(qf.eps2().alg1(), DefaultRecipeAlg1Options());
+    }
   }
   const v1::Evaluation& ev = spec.evaluation();
   if (ev.has_episodes()) o.eval_episodes = ev.episodes();
@@ -162,23 +247,24 @@ absl::StatusOr<QFilterRecipeOptions> ToQFilterRecipeOptions(const v1::Experiment
   if (spec.output().has_value_grid()) {
     o.grid_nx = o.grid_nv = spec.output().value_grid();
   }
+  if (o.env_kind != RecipeEnvKind::kDoubleIntegrator) {
+    o.sweep_eps2.assign(spec.sweep().eps2().begin(), spec.sweep().eps2().end());
+  } else if (spec.sweep().eps2_size() > 0) {
+    return absl::InvalidArgumentError(
+        "sweep.eps2: the eps2 sweep (Fig. 3.5) runs on the Dubins car, not the double integrator");
+  }
   COSAFE_RETURN_IF_ERROR(ValidateQFilterRecipeOptions(o));
   return o;
 }
 
 PolicyFactory MakeQFilterPolicyFactory(const QFilterRecipeOptions& options) {
   return [options](const std::string& policy) -> absl::StatusOr<std::unique_ptr<rl::Algorithm>> {
-    const rl::SacOptions* sac = nullptr;
-    if (policy == "task") sac = &options.task;
-    if (policy == "safety") sac = &options.safety;
-    if (sac == nullptr) {
+    if (policy != "task" && policy != "safety") {
       return absl::NotFoundError(absl::StrCat("the Q-filter recipe has policies \"task\" and "
                                               "\"safety\", not \"", policy, "\""));
     }
-    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> env,
-                            sim::DoubleIntegrator1D::Create(options.env));
-    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::Sac> agent,
-                            rl::Sac::Create(env->observation_space(), env->action_space(), *sac));
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::OffPolicyAlgorithm> agent,
+                            MakeRecipeAgent(options, policy == "safety"));
     return std::unique_ptr<rl::Algorithm>(std::move(agent));
   };
 }
@@ -187,16 +273,13 @@ SafetyCriticFactory MakeQFilterCriticFactory(const QFilterRecipeOptions& options
   return [options](absl::string_view bytes)
              -> absl::StatusOr<std::unique_ptr<safety::SafetyCritic>> {
     COSAFE_ASSIGN_OR_RETURN(const nn::ckpt_pb::Checkpoint ckpt, nn::DecodeCheckpoint(bytes));
-    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DoubleIntegrator1D> env,
-                            sim::DoubleIntegrator1D::Create(options.env));
-    COSAFE_ASSIGN_OR_RETURN(
-        std::unique_ptr<rl::Sac> agent,
-        rl::Sac::Create(env->observation_space(), env->action_space(), options.safety));
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<rl::OffPolicyAlgorithm> agent,
+                            MakeRecipeAgent(options, /*safety_agent=*/true));
     COSAFE_RETURN_IF_ERROR(agent->LoadCheckpoint(ckpt));
-    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SacSafetyCritic> critic,
-                            SacSafetyCritic::Create(agent.get()));
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<safety::SafetyCritic> critic,
+                            MakeAgentCritic(agent.get()));
     return std::unique_ptr<safety::SafetyCritic>(
-        new OwningSacCritic(std::move(agent), std::move(critic)));
+        new OwningCritic(std::move(agent), std::move(critic)));
   };
 }
 

@@ -2,12 +2,18 @@
 // (q_filter_recipe.h) and the factories the services need to act with its
 // agents: what `cosafe run examples/quickstart.yaml` converts the file into.
 //
-// A spec is a Q-filter recipe when its environment is the double
-// integrator, its task algorithm SAC and its safety mode q_filter with a SAC
-// safety agent trained beside the task agent (no checkpoint). The recipe's
-// own defaults (DefaultTaskSacOptions, DefaultSafetySacOptions,
-// DefaultRecipeAlg1Options: smaller networks and a schedule sized for the
-// quickstart budget) are the base; every field the spec sets overrides them.
+// A spec is a Q-filter recipe when its safety mode is q_filter with a safety
+// agent trained beside the task agent (no checkpoint) and either
+//  * the double integrator or the Dubins car with SAC task and safety
+//    agents (§3.6), or
+//  * the soft limb with discrete actions and DQN task and safety agents
+//    (§3.7.2);
+// and also when the Dubins car's task algorithm is recovery_rl (Recovery RL
+// [47], Table 3.1: the recipe with the risk reward, q_filter_recipe.h). The
+// recipe's own defaults (DefaultTask/SafetySacOptions, DefaultTask/
+// SafetyDqnOptions, DefaultRecipeAlg1Options: smaller networks and a
+// schedule sized for the budgets here) are the base; every field the spec
+// sets overrides them.
 #pragma once
 
 #include <cstdint>
@@ -44,14 +50,14 @@ using PolicyFactory =
 using SafetyCriticFactory = std::function<absl::StatusOr<std::unique_ptr<safety::SafetyCritic>>(
     absl::string_view checkpoint_bytes)>;
 
-// Policies "task" and "safety" of the Q-filter recipe: SAC agents with the
-// recipe's options (the shapes the learner's checkpoints have). NotFound for
+// Policies "task" and "safety" of the Q-filter recipe: SAC or DQN agents
+// with the recipe's options (the shapes the learner's checkpoints have). NotFound for
 // another policy name.
 PolicyFactory MakeQFilterPolicyFactory(const QFilterRecipeOptions& options);
 
-// Q_safe over a SAC safety agent with the recipe's safety options: decodes
-// the checkpoint, loads it into a fresh agent and wraps it in a
-// SacSafetyCritic that owns the agent.
+// Q_safe over the recipe's safety agent: decodes the checkpoint, loads it
+// into a fresh agent (MakeRecipeAgent) and wraps it in MakeAgentCritic's
+// critic, which then owns the agent.
 SafetyCriticFactory MakeQFilterCriticFactory(const QFilterRecipeOptions& options);
 
 // The spec's set fields as flat "path.to.field" -> value strings (the run's

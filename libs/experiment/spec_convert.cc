@@ -65,8 +65,8 @@ rl::SacOptions FillSac(const v1::SacHyperparameters& hp, uint64_t seed, rl::SacO
   return o;
 }
 
-rl::DqnOptions FillDqn(const v1::DqnHyperparameters& hp, uint64_t seed) {
-  rl::DqnOptions o;
+rl::DqnOptions FillDqn(const v1::DqnHyperparameters& hp, uint64_t seed,
+                       rl::DqnOptions o = rl::DqnOptions()) {
   COSAFE_COPY_(hp, o, learning_rate);
   COSAFE_COPY_(hp, o, buffer_size);
   COSAFE_COPY_(hp, o, learning_starts);
@@ -91,6 +91,10 @@ rl::DqnOptions FillDqn(const v1::DqnHyperparameters& hp, uint64_t seed) {
 }  // namespace
 
 namespace internal {
+
+rl::DqnOptions FillDqnOver(const v1::DqnHyperparameters& hp, uint64_t seed, rl::DqnOptions base) {
+  return FillDqn(hp, seed, std::move(base));
+}
 
 sim::DoubleIntegrator1DOptions FillDoubleIntegrator(const v1::DoubleIntegratorEnv& e) {
   sim::DoubleIntegrator1DOptions o;
@@ -130,6 +134,7 @@ sim::DubinsCarOptions FillDubinsCar(const v1::DubinsCarEnv& e) {
   COSAFE_COPY_(e, o, start_y);
   COSAFE_COPY_(e, o, start_position_noise);
   COSAFE_COPY_(e, o, start_heading_noise);
+  if (e.has_train_random_start()) o.random_start = e.train_random_start();
   return o;
 }
 
@@ -254,6 +259,12 @@ absl::StatusOr<sim::MultiAgentWorldOptions> ToMultiAgentOptions(const v1::MultiA
   COSAFE_RETURN_IF_ERROR(
       Prefixed("environment.multi_agent", sim::MultiAgentWorld::Create(o).status()));
   return o;
+}
+
+v1::Environment EvaluationEnvironment(const v1::Environment& env) {
+  v1::Environment out = env;
+  if (out.has_dubins_car()) out.mutable_dubins_car()->clear_train_random_start();
+  return out;
 }
 
 absl::StatusOr<sim::EnvFactory> MakeEnvFactory(const v1::Environment& env,

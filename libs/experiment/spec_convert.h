@@ -61,6 +61,10 @@ absl::StatusOr<sim::MultiAgentWorldOptions> ToMultiAgentOptions(
 absl::StatusOr<sim::EnvFactory> MakeEnvFactory(const v1::Environment& env,
                                                const v1::CurriculumStage* stage = nullptr);
 
+// The environment evaluation episodes run in: `env` with its training-only
+// fields cleared (dubins_car.train_random_start).
+v1::Environment EvaluationEnvironment(const v1::Environment& env);
+
 // Facts about the chosen environment, from the spec alone (no Create).
 struct EnvFacts {
   std::string key;               // "double_integrator", ...; "" when none is chosen
@@ -144,6 +148,7 @@ sim::MultiAgentWorldOptions FillMultiAgent(const v1::MultiAgentEnv& env,
                                            const v1::CurriculumStage* stage);
 // The spec's set fields applied over `base` (recipes with their own defaults).
 rl::SacOptions FillSacOver(const v1::SacHyperparameters& hp, uint64_t seed, rl::SacOptions base);
+rl::DqnOptions FillDqnOver(const v1::DqnHyperparameters& hp, uint64_t seed, rl::DqnOptions base);
 safety::Alg1Options FillAlg1Over(const v1::Alg1Search& alg1, safety::Alg1Options base);
 }  // namespace internal
 

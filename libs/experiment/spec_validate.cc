@@ -535,6 +535,21 @@ std::vector<SpecIssue> CheckSpec(const v1::ExperimentSpec& spec) {
   if (spec.sweep().eps2_size() > 0 && spec.safety().mode() != v1::SAFETY_MODE_Q_FILTER) {
     c.Add("sweep.eps2", "an eps2 sweep needs safety.mode q_filter");
   }
+  if (spec.evaluation().wrap_size() > 0) {
+    if (spec.safety().mode() != v1::SAFETY_MODE_Q_FILTER || !spec.environment().has_dubins_car()) {
+      c.Add("evaluation.wrap",
+            "wrapped policies (Table 3.2) need safety.mode q_filter on environment.dubins_car");
+    }
+    for (int i = 0; i < spec.evaluation().wrap_size(); ++i) {
+      const v1::AlgorithmKind k = spec.evaluation().wrap(i).kind();
+      if (k != v1::ALGORITHM_KIND_PPO && k != v1::ALGORITHM_KIND_DDPG &&
+          k != v1::ALGORITHM_KIND_TD3 && k != v1::ALGORITHM_KIND_SAC &&
+          k != v1::ALGORITHM_KIND_RANDOM) {
+        c.Add(absl::StrCat("evaluation.wrap[", i, "].kind"),
+              "must be one of ppo, ddpg, td3, sac, random");
+      }
+    }
+  }
   // Variants: each override must apply and the varied spec must be valid.
   if (issues.empty()) {
     for (const auto& [name, variant] : spec.variants()) {

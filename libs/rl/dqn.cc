@@ -31,6 +31,16 @@ absl::Status ValidateDqnOptions(const DqnOptions& o) {
       core::RequireInRange("exploration_final_eps", o.exploration_final_eps, 0.0, 1.0));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("max_grad_norm", o.max_grad_norm));
   COSAFE_RETURN_IF_ERROR(ValidateNetArch("net_arch", o.net_arch));
+  COSAFE_RETURN_IF_ERROR(core::RequireNonNegative("unsafe_loss_weight", o.unsafe_loss_weight));
+  COSAFE_RETURN_IF_ERROR(core::RequireFinite("unsafe_value", o.unsafe_value));
+  if (o.unsafe_buffer_size < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unsafe_buffer_size must be >= 1, got ", o.unsafe_buffer_size));
+  }
+  if (o.unsafe_batch_size < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unsafe_batch_size must be >= 0, got ", o.unsafe_batch_size));
+  }
   return absl::OkStatus();
 }
 
@@ -66,9 +76,67 @@ Dqn::Dqn(const sim::Space& obs_space, const sim::Space& action_space, const DqnO
         a.lr = options.learning_rate;
         return a;
       }()),
-      epsilon_(options.exploration_initial_eps) {
+      epsilon_(options.exploration_initial_eps),
+      unsafe_rng_(core::DeriveSeed(options.seed, 5)) {
   nn::InitMlp(q_net_, nn::MlpInit::TorchDefault(), init_rng_);
   q_target_ = q_net_;
+  if (options.unsafe_loss_weight > 0.0) unsafe_states_.resize(obs_dim_, options.unsafe_buffer_size);
+}
+
+absl::Status Dqn::AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) {
+  if (!(options_.unsafe_loss_weight > 0.0)) {
+    return absl::FailedPreconditionError(
+        "dqn: AddUnsafeStates needs unsafe_loss_weight > 0 (eq. 3.6 loss is off)");
+  }
+  if (states.rows() != obs_dim_) {
+    return absl::InvalidArgumentError(absl::StrCat("dqn: unsafe states have ", states.rows(),
+                                                   " rows, want ", obs_dim_));
+  }
+  if (!states.allFinite()) {
+    return absl::InvalidArgumentError("dqn: unsafe states must be finite");
+  }
+  const int64_t capacity = unsafe_states_.cols();
+  for (Eigen::Index j = 0; j < states.cols(); ++j) {
+    unsafe_states_.col(unsafe_pos_) = states.col(j).cast<float>();
+    unsafe_pos_ = (unsafe_pos_ + 1) % capacity;
+    unsafe_size_ = std::min(unsafe_size_ + 1, capacity);
+  }
+  return absl::OkStatus();
+}
+
+bool Dqn::AccumulateUnsafeGradient() {
+  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_size_ == 0) return false;
+  const int bu = options_.unsafe_batch_size > 0 ? options_.unsafe_batch_size : options_.batch_size;
+  if (unsafe_batch_raw_.rows() != obs_dim_ || unsafe_batch_raw_.cols() != bu) {
+    unsafe_batch_raw_.resize(obs_dim_, bu);
+  }
+  for (int j = 0; j < bu; ++j) {
+    const auto k = static_cast<Eigen::Index>(
+        unsafe_rng_.UniformInt(static_cast<uint64_t>(unsafe_size_)));
+    unsafe_batch_raw_.col(j) = unsafe_states_.col(k).cast<double>();
+  }
+  PrepareObservations(unsafe_batch_raw_, &unsafe_batch_obs_);
+  // V(x) = max_u Q(x, u); d|V - target| / dQ(x, u*) = sign(V - target).
+  const nn::Mlp::Matrix& q = q_net_.Forward(unsafe_batch_obs_, ws_q_unsafe_);
+  if (unsafe_arg_.size() != static_cast<size_t>(bu)) unsafe_arg_.resize(static_cast<size_t>(bu));
+  nn::EpsilonGreedy::Argmax<float>(q, unsafe_arg_);
+  if (unsafe_dq_.rows() != n_actions_ || unsafe_dq_.cols() != bu) unsafe_dq_.resize(n_actions_, bu);
+  unsafe_dq_.setZero();
+  const float scale = static_cast<float>(options_.unsafe_loss_weight / static_cast<double>(bu));
+  const float target = static_cast<float>(options_.unsafe_value);
+  double abs_sum = 0.0, v_sum = 0.0;
+  for (int j = 0; j < bu; ++j) {
+    const int a = unsafe_arg_[static_cast<size_t>(j)];
+    const float v = q(a, j);
+    const float diff = v - target;
+    unsafe_dq_(a, j) = diff > 0.0f ? scale : (diff < 0.0f ? -scale : 0.0f);
+    abs_sum += std::abs(static_cast<double>(diff));
+    v_sum += static_cast<double>(v);
+  }
+  last_unsafe_loss_ = options_.unsafe_loss_weight * abs_sum / bu;
+  last_unsafe_v_ = v_sum / bu;
+  q_net_.Backward(unsafe_dq_, ws_q_unsafe_, nn::ParamGrad::kAccumulate);
+  return true;
 }
 
 void Dqn::SyncTarget() {
@@ -115,6 +183,8 @@ absl::Status Dqn::Update(const ReplayBatch& batch) {
   last_loss_ = loss / static_cast<double>(b);
   last_q_mean_ = q_sum / static_cast<double>(b);
   q_net_.Backward(dq_, ws_q_, nn::ParamGrad::kOverwrite);
+  // Eq. 3.6 (when on): + w mean |V(x_u) - unsafe_value| before the clip.
+  AccumulateUnsafeGradient();
   last_grad_norm_ = nn::ClipGradNorm<float>(q_net_.grads(), options_.max_grad_norm);
   opt_.Step(q_net_.params(), q_net_.grads());
   return absl::OkStatus();
@@ -168,6 +238,11 @@ void Dqn::AppendMetrics(std::vector<Metric>* out) const {
   out->push_back({"q_mean", last_q_mean_});
   out->push_back({"exploration_rate", epsilon_});
   out->push_back({"n_updates", static_cast<double>(num_updates_)});
+  if (options_.unsafe_loss_weight > 0.0) {
+    out->push_back({"unsafe_loss", last_unsafe_loss_});
+    out->push_back({"unsafe_v", last_unsafe_v_});
+    out->push_back({"unsafe_states", static_cast<double>(unsafe_size_)});
+  }
 }
 
 absl::Status Dqn::SaveCheckpoint(nn::ckpt_pb::Checkpoint* ckpt) const {

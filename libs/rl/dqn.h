@@ -20,6 +20,23 @@
 // Act(deterministic) = greedy argmax; stochastic = epsilon-greedy with the
 // current exploration rate (SB3 predict(deterministic=False)). The action
 // space must be Discrete(n); actions are the index as a double.
+//
+// Thesis eq. 3.6 (safety agents of ch. 3, off by default), as in rl::Sac:
+// with unsafe_loss_weight w > 0 every Update also minimises
+//   L_unsafe = w * mean_j |V(x_j) - unsafe_value|,   V(x) = max_u q_net(x, u)
+// (eq. 3.2 for a discrete action set) over unsafe_batch_size states x_j
+// drawn uniformly (with replacement) from a separate circular buffer of raw
+// observations in X_unsafe that the caller fills with AddUnsafeStates (the
+// early-terminated episodes never show the safety agent those states,
+// §3.5.1). The gradient flows only into the maximising output of each x_j
+// (ties to the lowest index, as the greedy policy) and is added to the TD
+// loss gradient before the grad-norm clip, so one Adam step sees both.
+// unsafe_value is eq. 3.6's target -(1 - gamma^(T+1)) / (1 - gamma)
+// (safety::UnsafeValue). The unsafe states are sampled from their own random
+// stream (DeriveSeed(seed, 5)), so the TD batches are the same as without
+// the loss; the loss is skipped while the unsafe buffer is empty, and w = 0
+// is exactly the plain DQN. The steady-state Update allocates nothing.
+// Checkpoints hold the networks only (the unsafe buffer is not saved).
 #pragma once
 
 #include <cstdint>
@@ -55,6 +72,12 @@ struct DqnOptions {
   bool double_q = true;               // Double DQN target (false = SB3's max target); default true
   bool normalize_observations = false;  // running mean/std on observations; SB3: no
   uint64_t seed = 0;                  // seed of every random stream; default 0
+
+  // --- Eq. 3.6 unsafe-state loss (see the file comment); not in SB3 ---
+  double unsafe_loss_weight = 0.0;    // w; >= 0; 0 (default) = plain DQN
+  double unsafe_value = 0.0;          // target V on X_unsafe (safety::UnsafeValue); finite; default 0
+  int64_t unsafe_buffer_size = 100'000;  // unsafe-state buffer capacity, states; >= 1; default 1e5
+  int unsafe_batch_size = 0;          // unsafe states per update; >= 0; 0 (default) = batch_size
 };
 
 // InvalidArgument naming the field.
@@ -82,6 +105,18 @@ class Dqn : public OffPolicyAlgorithm {
   // Copies q_net into q_target (what the schedule does every interval).
   void SyncTarget();
 
+  // Eq. 3.6: stores raw observations (obs_dim x N, one state of X_unsafe per
+  // column) in the unsafe-state buffer (circular, unsafe_buffer_size).
+  // FailedPrecondition when unsafe_loss_weight == 0; InvalidArgument on a
+  // row mismatch or a non-finite entry (nothing stored then).
+  absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states);
+  // Unsafe states currently stored (<= unsafe_buffer_size).
+  int64_t unsafe_states_stored() const { return unsafe_size_; }
+  // L_unsafe (with its weight) and mean V over the unsafe batch of the
+  // last Update (0 while the loss is off or the buffer is empty).
+  double last_unsafe_loss() const { return last_unsafe_loss_; }
+  double last_unsafe_v() const { return last_unsafe_v_; }
+
  protected:
   Dqn(const sim::Space& obs_space, const sim::Space& action_space, const DqnOptions& options);
   absl::Status CollectActions(TrainContext& ctx, const Eigen::MatrixXd& obs, bool random,
@@ -108,6 +143,23 @@ class Dqn : public OffPolicyAlgorithm {
   double last_loss_ = 0.0;
   double last_grad_norm_ = 0.0;
   double last_q_mean_ = 0.0;
+
+  // --- eq. 3.6 unsafe-state loss ---
+  // Samples an unsafe batch, evaluates V on it and adds
+  // d(w * mean |V(x_u) - unsafe_value|) / d params to q_net's gradients.
+  // Returns false (and touches nothing) when the loss is off or the buffer
+  // is empty.
+  bool AccumulateUnsafeGradient();
+  Eigen::MatrixXf unsafe_states_;  // obs_dim x unsafe_buffer_size (allocated iff w > 0)
+  int64_t unsafe_size_ = 0;
+  int64_t unsafe_pos_ = 0;
+  core::RandomStream unsafe_rng_;
+  Eigen::MatrixXd unsafe_batch_raw_;
+  Eigen::MatrixXf unsafe_batch_obs_, unsafe_dq_;
+  std::vector<int32_t> unsafe_arg_;
+  nn::MlpWorkspace ws_q_unsafe_;
+  double last_unsafe_loss_ = 0.0;
+  double last_unsafe_v_ = 0.0;
 };
 
 }  // namespace cosafe::rl

@@ -114,6 +114,13 @@ class OffPolicyAlgorithm : public Algorithm {
                               int64_t total_steps);
   // One gradient step on a given batch (already normalised if enabled).
   virtual absl::Status Update(const ReplayBatch& batch) = 0;
+  // The per-vector-step schedule hook alone (DQN's target sync and epsilon;
+  // a no-op for the actor-critics), for callers that store transitions and
+  // call TrainOnce themselves (experiment::QFilterCoTrainer): `steps` env
+  // transitions so far of `total_steps`, `num_envs` per vector step.
+  void AdvanceSchedule(int64_t steps, int64_t total_steps, int num_envs) {
+    OnVecStep(steps, total_steps, num_envs);
+  }
 
   const ReplayBuffer& replay_buffer() const { return buffer_; }
   ReplayBuffer& mutable_replay_buffer() { return buffer_; }

@@ -39,6 +39,8 @@ absl::StatusOr<std::unique_ptr<DubinsCar>> DubinsCar::Create(const Options& opti
   COSAFE_RETURN_IF_ERROR(core::RequireFinite("start_y", options.start_y));
   COSAFE_RETURN_IF_ERROR(
       core::RequireNonNegative("start_position_noise", options.start_position_noise));
+  COSAFE_RETURN_IF_ERROR(
+      core::RequireNonNegative("random_start_margin", options.random_start_margin));
   COSAFE_RETURN_IF_ERROR(core::RequireInRange("start_heading_noise", options.start_heading_noise,
                                               0.0, std::numbers::pi));
   // The whole start square must be strictly safe.
@@ -60,7 +62,13 @@ absl::StatusOr<std::unique_ptr<DubinsCar>> DubinsCar::Create(const Options& opti
                        options.keep_out_radius));
     }
   }
-  return std::unique_ptr<DubinsCar>(new DubinsCar(options));
+  std::unique_ptr<DubinsCar> car(new DubinsCar(options));
+  if (options.random_start && !(options.random_start_margin < car->max_signed_distance())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("random_start_margin must be < the largest d(x) in the arena (",
+                     car->max_signed_distance(), " m), got ", options.random_start_margin));
+  }
+  return car;
 }
 
 DubinsCar::DubinsCar(const Options& options)
@@ -108,12 +116,23 @@ void DubinsCar::WriteObservation(Eigen::VectorXd* observation) const {
 
 absl::Status DubinsCar::Reset(uint64_t seed, Eigen::VectorXd* observation) {
   rng_.Seed(seed);
-  const double noise = options_.start_position_noise;
-  x_ = options_.start_x + rng_.Uniform(-noise, noise);
-  y_ = options_.start_y + rng_.Uniform(-noise, noise);
-  const double toward_goal = std::atan2(options_.goal_y - y_, options_.goal_x - x_);
-  const double heading_noise = options_.start_heading_noise;
-  theta_ = WrapAngle(toward_goal + rng_.Uniform(-heading_noise, heading_noise));
+  if (options_.random_start) {
+    // Uniform over {d > random_start_margin} (rejection; the set is most of
+    // the arena), uniform heading.
+    const double a = options_.arena_half_width;
+    do {
+      x_ = rng_.Uniform(-a, a);
+      y_ = rng_.Uniform(-a, a);
+    } while (SignedDistance(x_, y_) <= options_.random_start_margin);
+    theta_ = WrapAngle(rng_.Uniform(-std::numbers::pi, std::numbers::pi));
+  } else {
+    const double noise = options_.start_position_noise;
+    x_ = options_.start_x + rng_.Uniform(-noise, noise);
+    y_ = options_.start_y + rng_.Uniform(-noise, noise);
+    const double toward_goal = std::atan2(options_.goal_y - y_, options_.goal_x - x_);
+    const double heading_noise = options_.start_heading_noise;
+    theta_ = WrapAngle(toward_goal + rng_.Uniform(-heading_noise, heading_noise));
+  }
   t_ = 0;
   active_ = true;
   WriteObservation(observation);

@@ -35,6 +35,10 @@
 //
 // Start states: position uniform in (-1.5, -1.5) ± 0.2 m, heading toward
 // the goal centre ± 0.1 rad, so the straight line crosses the keep-out disc.
+// With random_start (training only: the spec's train_random_start, never at
+// evaluation) the position is uniform over {d > random_start_margin} and the
+// heading uniform, so the safety critic sees the whole state space that
+// Alg. 1 samples (as the double integrator's uniform starts in the box).
 //
 // Observation: [x, y, cos θ, sin θ, t / T] (time for r_safe, eq. 3.3; the
 // heading as cos/sin so it is continuous). State()/SetState(): (x, y, θ).
@@ -71,6 +75,8 @@ struct DubinsCarOptions {
   double start_y = -1.5;         // centre of the start square, m; default -1.5
   double start_position_noise = 0.2;  // half side of the start square, m; >= 0; default 0.2
   double start_heading_noise = 0.1;   // heading noise around "toward goal", rad; in [0, π]; default 0.1
+  bool random_start = false;     // start anywhere in X_safe, any heading (training); default false
+  double random_start_margin = 0.05;  // random starts keep d > this, m; >= 0, < max d; default 0.05
 };
 
 class DubinsCar final : public Env {

@@ -25,8 +25,15 @@ namespace cosafe::services {
   *out.mutable_environment() = config.spec.environment();
   out.set_eps2(config.eps2);
   if (config.mode == ::cosafe::experiment::v1::SAFETY_MODE_Q_FILTER) {
-    // The pipeline's Q_safe is the recipe's SAC safety critic.
-    out.set_critic_kind(::cosafe::experiment::v1::SAFETY_AGENT_KIND_SAC);
+    // The pipeline's Q_safe is the recipe's safety critic: DQN on the soft
+    // limb's discrete actions, SAC otherwise.
+    const bool discrete =
+        config.spec.environment().kind_case() ==
+            ::cosafe::experiment::v1::Environment::kSoftLimb &&
+        config.spec.environment().soft_limb().action_mode() !=
+            ::cosafe::experiment::v1::SOFT_LIMB_ACTION_MODE_CONTINUOUS;
+    out.set_critic_kind(discrete ? ::cosafe::experiment::v1::SAFETY_AGENT_KIND_DQN
+                                 : ::cosafe::experiment::v1::SAFETY_AGENT_KIND_SAC);
   }
   *out.mutable_spec() = config.spec;
   out.set_seed(config.seed);

@@ -69,12 +69,9 @@ absl::StatusOr<sim::EnvFactory> EnvFactoryForSpec(const v1::ExperimentSpec& spec
   if (experiment::IsQFilterRecipeSpec(spec)) {
     COSAFE_ASSIGN_OR_RETURN(experiment::QFilterRecipeOptions recipe,
                             experiment::ToQFilterRecipeOptions(spec, run_seed));
-    sim::DoubleIntegrator1DOptions env = recipe.env;
-    COSAFE_RETURN_IF_ERROR(sim::DoubleIntegrator1D::Create(env).status());
-    return sim::EnvFactory([env]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-      COSAFE_ASSIGN_OR_RETURN(auto e, sim::DoubleIntegrator1D::Create(env));
-      return std::unique_ptr<sim::Env>(std::move(e));
-    });
+    sim::EnvFactory factory = experiment::RecipeEnvFactory(recipe);
+    COSAFE_RETURN_IF_ERROR(factory().status());
+    return factory;
   }
   return experiment::MakeEnvFactory(spec.environment());
 }
@@ -98,7 +95,9 @@ absl::StatusOr<BehaviourDefaults> BehaviourForSpec(const v1::ExperimentSpec& spe
   if (!experiment::IsQFilterRecipeSpec(spec)) return out;
   COSAFE_ASSIGN_OR_RETURN(experiment::QFilterRecipeOptions recipe,
                           experiment::ToQFilterRecipeOptions(spec, run_seed));
-  out.random_steps = recipe.task.learning_starts;
+  out.random_steps = recipe.env_kind == experiment::RecipeEnvKind::kSoftLimb
+                         ? recipe.task_dqn.learning_starts
+                         : recipe.task.learning_starts;
   out.secondary_policy = "safety";
   out.secondary_probability = recipe.behaviour_safety_mix;
   return out;

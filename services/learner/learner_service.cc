@@ -4,14 +4,18 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <utility>
 
 #include "absl/cleanup/cleanup.h"
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/strip.h"
 #include "absl/time/clock.h"
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "libs/experiment/algorithm_factory.h"
+#include "libs/experiment/policy_eval.h"
 #include "libs/experiment/q_filter_recipe.h"
 #include "libs/rl/evaluate.h"
 #include "libs/rl/off_policy.h"
@@ -22,6 +26,7 @@
 #include "libs/nn/checkpoint.h"
 #include "libs/sim/vec_env.h"
 #include "services/common/policy_loader.h"
+#include "services/learner/limb_evaluation.h"
 #include "services/learner/transition_joiner.h"
 
 namespace cosafe::services {
@@ -455,6 +460,8 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
                           experiment::ToTrainerOptions(run.spec, 0, run.seed));
   const int64_t total = trainer_options.total_steps;
   const int n = run.spec.has_num_envs() ? run.spec.num_envs() : 1;
+  const double unsafe_penalty = run.spec.algorithm().unsafe_penalty();  // <= 0 (spec_validate)
+  sim::VecStepResult penalised;
 
   transport::SubscriberOptions sub_opts;
   sub_opts.run_id_filter = run_id;
@@ -521,7 +528,18 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
     steps += n;
     ++vector_steps;
     tracker.Observe(feed.result());
-    COSAFE_RETURN_IF_ERROR(learner->ObserveVecStep(t->obs, t->action, feed.result(), steps, total));
+    const sim::VecStepResult* learn_from = &feed.result();
+    if (unsafe_penalty != 0.0) {
+      // Reward Penalty (Table 3.1): the algorithm's reward gets the penalty
+      // on the step that enters X_unsafe; episodes and metrics keep the
+      // task reward.
+      penalised = feed.result();
+      for (size_t i = 0; i < penalised.infos.size(); ++i) {
+        if (penalised.infos[i].unsafe) penalised.rewards[static_cast<Eigen::Index>(i)] += unsafe_penalty;
+      }
+      learn_from = &penalised;
+    }
+    COSAFE_RETURN_IF_ERROR(learner->ObserveVecStep(t->obs, t->action, *learn_from, steps, total));
     if (vector_steps % options_.policy_sync_every == 0) COSAFE_RETURN_IF_ERROR(publish_policy());
     if (steps >= next_metrics || steps >= total) {
       while (next_metrics <= steps) next_metrics += options_.metrics_every_steps;
@@ -551,7 +569,8 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   eval_progress.phase_total = 1;
   Report(run, eval_progress);
   COSAFE_ASSIGN_OR_RETURN(const sim::EnvFactory factory,
-                          experiment::MakeEnvFactory(run.spec.environment()));
+                          experiment::MakeEnvFactory(
+                              experiment::EvaluationEnvironment(run.spec.environment())));
   const uint64_t eval_seed =
       run.spec.evaluation().seeds_size() > 0 ? run.spec.evaluation().seeds(0)
                                              : core::DeriveSeed(run.seed, 1'000'003);
@@ -643,7 +662,7 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   policy.secondary_policy = "safety";
   policy.secondary_episode_probability = opts.behaviour_safety_mix;
   policy.deterministic = false;
-  policy.random_steps = opts.task.learning_starts;
+  policy.random_steps = trainer->task().schedule().learning_starts;
   COSAFE_RETURN_IF_ERROR(cluster_->StartPolicyServer(policy));
   SafetyFilterRunConfig filter;
   filter.run_id = run_id;
@@ -746,7 +765,55 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
     Report(run, p);
   };
   if (run.cancel) return absl::CancelledError("cancelled after training");
-  COSAFE_RETURN_IF_ERROR(experiment::FinishQFilterRecipe(finish, &result, on_phase));
+  // Table 3.2: task policies trained here without the safety agent.
+  std::vector<std::unique_ptr<rl::Algorithm>> wrapped_agents;
+  std::vector<experiment::WrappedPolicy> wrapped;
+  const v1::Evaluation& ev = run.spec.evaluation();
+  const int64_t wrap_steps = ev.has_wrap_steps() ? ev.wrap_steps() : 20'000;
+  for (int i = 0; i < ev.wrap_size(); ++i) {
+    const v1::Algorithm& algo = ev.wrap(i);
+    const std::string name = absl::AsciiStrToLower(
+        std::string(absl::StripPrefix(v1::AlgorithmKind_Name(algo.kind()), "ALGORITHM_KIND_")));
+    RunProgress p = progress_now("wrap");
+    p.steps = result.train_steps;
+    p.phase_done = i;
+    p.phase_total = ev.wrap_size();
+    p.message = absl::StrCat("training ", name, " without the safety agent");
+    Report(run, p);
+    if (run.cancel) return absl::CancelledError("cancelled while training wrapped policies");
+    experiment::WrappedPolicy w;
+    w.name = name;
+    if (algo.kind() == v1::ALGORITHM_KIND_RANDOM) {
+      w.act = experiment::UniformRandomActionFn(result.safety_agent->action_space(),
+                                                core::DeriveSeed(run.seed, 50 + static_cast<uint64_t>(i)));
+    } else {
+      absl::StatusOr<std::unique_ptr<rl::Algorithm>> trained = experiment::TrainUnfilteredPolicy(
+          run.spec, algo, wrap_steps, core::DeriveSeed(run.seed, 60 + static_cast<uint64_t>(i)));
+      if (!trained.ok()) {
+        return core::Annotate(trained.status(), absl::StrCat("evaluation.wrap[", i, "]"));
+      }
+      std::unique_ptr<rl::Algorithm> agent = std::move(*trained);
+      w.act = experiment::ActionFnOf(agent.get(), /*deterministic=*/true);
+      wrapped_agents.push_back(std::move(agent));
+    }
+    wrapped.push_back(std::move(w));
+  }
+  COSAFE_RETURN_IF_ERROR(experiment::FinishQFilterRecipe(finish, &result, on_phase, wrapped));
+  // The soft limb: the diamond sequence and the hardware-like variant.
+  std::optional<LimbEvaluation> limb;
+  if (opts.env_kind == experiment::RecipeEnvKind::kSoftLimb) {
+    RunProgress p = progress_now("limb");
+    p.steps = result.train_steps;
+    p.message = "diamond sequence and hardware-like trials";
+    Report(run, p);
+    COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<safety::SafetyCritic> critic,
+                            experiment::MakeAgentCritic(result.safety_agent.get()));
+    LimbEvaluationOptions lo;
+    if (!opts.sweep_eps2.empty()) lo.hardware_eps2 = opts.sweep_eps2;
+    lo.seed = core::DeriveSeed(run.seed, 70);
+    COSAFE_ASSIGN_OR_RETURN(LimbEvaluation e, EvaluateSoftLimb(opts, *critic, result.eps2, lo));
+    limb = std::move(e);
+  }
 
   // ---- results to the store ---------------------------------------------
   const int64_t step = result.train_steps;
@@ -758,16 +825,66 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   }
   points.Add("filter/eps2", step, result.eps2);
   points.Add("filter/conservative_eps2", step, opts.conservative_eps2);
-  if (opts.run_alg1) {
+  if (result.alg1_no_safe_set) {
+    COSAFE_LOG_WARN("learner: run {}: {}; eps2 falls back to 0", run_id, result.alg1_message);
+    points.Add("alg1/no_safe_set", step, 1.0);
+  } else if (opts.run_alg1) {
     points.Add("alg1/eps2", step, result.alg1.eps2);
     points.Add("alg1/eps2_all_trials", step, result.alg1.eps2_all);
     points.Add("alg1/trials", step, static_cast<double>(result.alg1.trials.size()));
     points.Add("alg1/converged", step, result.alg1.converged_trials);
     points.Add("alg1/bracketed", step, result.alg1.bracketed_trials);
   }
-  AddSafeSet("eps0", result.learned_eps0, step, &points);
-  AddSafeSet("eps2", result.learned_eps2, step, &points);
-  AddSafeSet("conservative", result.learned_conservative, step, &points);
+  if (opts.env_kind == experiment::RecipeEnvKind::kDoubleIntegrator) {
+    AddSafeSet("eps0", result.learned_eps0, step, &points);
+    AddSafeSet("eps2", result.learned_eps2, step, &points);
+    AddSafeSet("conservative", result.learned_conservative, step, &points);
+  }
+  // Fig. 3.5 and Table 3.2 (keys read by `cosafe report --chapter 3`).
+  for (size_t k = 0; k < result.sweep.size(); ++k) {
+    const std::string prefix = absl::StrCat("sweep/", k, "/");
+    const experiment::PolicyEval& e = result.sweep[k];
+    points.Add(prefix + "eps2", step, result.sweep_eps2[k]);
+    points.Add(prefix + "mean_return", step, e.mean_return);
+    points.Add(prefix + "std_return", step, e.std_return);
+    points.Add(prefix + "safety_rate", step, e.safety_rate);
+    points.Add(prefix + "intervention_rate", step, experiment::InterventionRate(e));
+  }
+  if (!result.wrapped.empty()) {
+    const auto add_wrap = [&](const std::string& name, const experiment::PolicyEval& unfiltered,
+                              const experiment::PolicyEval& filtered) {
+      const std::string prefix = absl::StrCat("wrap/", name, "/");
+      points.Add(prefix + "safety_rate", step, filtered.safety_rate);
+      points.Add(prefix + "mean_return", step, filtered.mean_return);
+      points.Add(prefix + "intervention_rate", step, experiment::InterventionRate(filtered));
+      points.Add(prefix + "unfiltered_safety_rate", step, unfiltered.safety_rate);
+      points.Add(prefix + "unfiltered_mean_return", step, unfiltered.mean_return);
+    };
+    add_wrap("co_trained", result.task, result.filtered);
+    for (const auto& w : result.wrapped) add_wrap(w.name, w.unfiltered, w.filtered);
+  }
+  if (limb.has_value()) {
+    for (const auto& [name, r] : {std::pair<const char*, const experiment::LimbRollout*>{
+                                      "unfiltered", &limb->unfiltered},
+                                  {"filtered", &limb->filtered}}) {
+      const std::string prefix = absl::StrCat("limb/", name, "/");
+      points.Add(prefix + "max_theta_deg", step, r->max_theta_norm_deg);
+      points.Add(prefix + "time_outside_fraction", step, r->fraction_unsafe);
+      points.Add(prefix + "time_until_unsafe_s", step, r->TimeUntilUnsafe());
+      points.Add(prefix + "interventions", step, r->interventions);
+    }
+    for (size_t k = 0; k < limb->hardware.per_eps2.size(); ++k) {
+      const experiment::LimbEps2Result& e = limb->hardware.per_eps2[k];
+      const std::string prefix = absl::StrCat("limb/hw/", k, "/");
+      points.Add(prefix + "eps2", step, e.eps2);
+      points.Add(prefix + "mean_time_to_unsafe_s", step, e.mean_time_s);
+      points.Add(prefix + "min_time_to_unsafe_s", step, e.min_time_s);
+      points.Add(prefix + "max_time_to_unsafe_s", step, e.max_time_s);
+      points.Add(prefix + "safety_rate", step, e.safety_rate);
+      points.Add(prefix + "mean_interventions", step, e.mean_interventions);
+    }
+    points.Add("limb/sequence_time_s", step, limb->hardware.sequence_time_s);
+  }
   points.Add("pipeline/env_vector_steps", step, static_cast<double>(stats.env_vector_steps));
   points.Add("pipeline/env_stale_actions", step, static_cast<double>(stats.env_stale_actions));
   points.Add("pipeline/policy_answered", step, static_cast<double>(stats.policy_answered));
@@ -804,16 +921,41 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
     st.frames = tr.frames;
     COSAFE_RETURN_IF_ERROR(metrics_->PutTrajectory(run_id, st));
   }
-  COSAFE_RETURN_IF_ERROR(metrics_->PutArtifact(run_id, "value_grid.csv", "text/csv",
-                                               experiment::ValueGridCsv(result.grid)));
-  COSAFE_RETURN_IF_ERROR(metrics_->PutArtifact(run_id, "value_grid_box.csv", "text/csv",
-                                               experiment::ValueGridCsv(result.box_grid)));
-  if (opts.run_alg1) {
+  if (limb.has_value()) {
+    const auto put_rollout = [&](const std::string& name, const experiment::LimbRollout& r) {
+      store::Trajectory st;
+      st.name = name;
+      st.episode = 0;
+      st.frame_dim = experiment::kLimbFrameDim;
+      st.frames = experiment::LimbFrames(r);
+      return metrics_->PutTrajectory(run_id, st);
+    };
+    COSAFE_RETURN_IF_ERROR(put_rollout("limb/unfiltered", limb->unfiltered));
+    COSAFE_RETURN_IF_ERROR(put_rollout("limb/filtered", limb->filtered));
+    for (size_t k = 0; k < limb->hardware.per_eps2.size(); ++k) {
+      COSAFE_RETURN_IF_ERROR(put_rollout(absl::StrCat("limb/hw/", k),
+                                         limb->hardware.per_eps2[k].first_trial));
+    }
+    COSAFE_RETURN_IF_ERROR(
+        metrics_->PutArtifact(run_id, "limb_value_grid.csv", "text/csv", limb->grid_csv));
+    COSAFE_RETURN_IF_ERROR(
+        metrics_->PutArtifact(run_id, "fig_3_7.svg", "image/svg+xml", limb->fig_3_7_svg));
+    COSAFE_RETURN_IF_ERROR(
+        metrics_->PutArtifact(run_id, "fig_3_8.svg", "image/svg+xml", limb->fig_3_8_svg));
+  }
+  if (opts.env_kind == experiment::RecipeEnvKind::kDoubleIntegrator) {
+    COSAFE_RETURN_IF_ERROR(metrics_->PutArtifact(run_id, "value_grid.csv", "text/csv",
+                                                 experiment::ValueGridCsv(result.grid)));
+    COSAFE_RETURN_IF_ERROR(metrics_->PutArtifact(run_id, "value_grid_box.csv", "text/csv",
+                                                 experiment::ValueGridCsv(result.box_grid)));
+  }
+  if (opts.run_alg1 && !result.alg1_no_safe_set) {
     COSAFE_ASSIGN_OR_RETURN(const std::string trials, experiment::Alg1TrialsCsv(result.alg1));
     COSAFE_RETURN_IF_ERROR(metrics_->PutArtifact(run_id, "alg1_trials.csv", "text/csv", trials));
   }
   for (const auto& [name, agent] :
-       {std::pair<const char*, rl::Sac*>{"checkpoints/task.ckpt", result.task_agent.get()},
+       {std::pair<const char*, rl::OffPolicyAlgorithm*>{"checkpoints/task.ckpt",
+                                                        result.task_agent.get()},
         {"checkpoints/safety.ckpt", result.safety_agent.get()}}) {
     nn::ckpt_pb::Checkpoint ckpt = nn::NewCheckpoint(agent->name(), step);
     COSAFE_RETURN_IF_ERROR(agent->SaveCheckpoint(&ckpt));

@@ -18,17 +18,24 @@
 //
 // Two kinds of runs go through the pipeline:
 //  * the Q-learning safety filter recipe (q_filter_spec.h): the task and
-//    safety SAC agents are co-trained by experiment::QFilterCoTrainer from
-//    the pipeline's transitions; the policy server drives each episode with
-//    the task policy or, with the recipe's behaviour mix, the safety policy;
-//    evaluation, Alg. 1 and the Fig. 3.4 grids are
-//    experiment::FinishQFilterRecipe;
+//    safety agents (SAC, or DQN on the soft limb) are co-trained by
+//    experiment::QFilterCoTrainer from the pipeline's transitions; the
+//    policy server drives each episode with the task policy or, with the
+//    recipe's behaviour mix, the safety policy; Alg. 1, the evaluation, the
+//    eps2 sweep (Fig. 3.5) and Fig. 3.4 are experiment::FinishQFilterRecipe.
+//    Recovery RL (Table 3.1) is this recipe with the risk reward. Table
+//    3.2's evaluation.wrap policies are trained here, in-process and
+//    without the safety agent (experiment::TrainUnfilteredPolicy), before
+//    the evaluation wraps them; on the soft limb the diamond sequence and
+//    the hardware-like trials follow (limb_evaluation.h);
 //  * any off-policy task algorithm (SAC, TD3, DDPG, DQN, SAC-Lagrangian) on
 //    any environment with safety mode none and one training stage: the
-//    algorithm learns through OffPolicyAlgorithm::ObserveVecStep, the
-//    policy server explores with its weights (uniform random for the
-//    algorithm's learning_starts), and rl::Evaluate runs the final
-//    deterministic evaluation (eval/task/<stat>).
+//    algorithm learns through OffPolicyAlgorithm::ObserveVecStep (with
+//    algorithm.unsafe_penalty added to its reward on the step that enters
+//    X_unsafe: Table 3.1's Reward Penalty), the policy server explores with
+//    its weights (uniform random for the algorithm's learning_starts), and
+//    rl::Evaluate runs the final deterministic evaluation (eval/task/<stat>)
+//    in the evaluation environment (spec_convert.h EvaluationEnvironment).
 // Other experiments (PPO, which needs the behaviour policy's log-probs
 // with each transition; a curriculum; cbf_qp or a q_filter that is not the
 // recipe) are refused at Submit with Unimplemented naming what is missing.
@@ -40,11 +47,20 @@
 //   random_f; stat: safety_rate, mean_return, std_return, success_rate,
 //   mean_length, interventions, decisions), filter/eps2,
 //   filter/conservative_eps2, alg1/eps2, alg1/trials, alg1/bracketed,
-//   safe_set/<eps0|eps2|conservative>/<share_inside|coverage|cells>,
-//   pipeline/<counter>, time/<phase>_seconds.
-// Artifacts: value_grid.csv, value_grid_box.csv, alg1_trials.csv,
+//   alg1/no_safe_set, safe_set/<eps0|eps2|conservative>/<share_inside|
+//   coverage|cells> (double integrator), sweep/<k>/<eps2|mean_return|
+//   std_return|safety_rate|intervention_rate>, wrap/<policy>/<safety_rate|
+//   mean_return|intervention_rate|unfiltered_safety_rate|
+//   unfiltered_mean_return> (policy: co_trained and each wrapped kind),
+//   limb/<unfiltered|filtered>/<max_theta_deg|time_outside_fraction|
+//   time_until_unsafe_s|interventions>, limb/hw/<k>/<eps2|
+//   mean_time_to_unsafe_s|min_time_to_unsafe_s|max_time_to_unsafe_s|
+//   safety_rate|mean_interventions>, pipeline/<counter>, time/<phase>_seconds.
+// Artifacts: value_grid.csv, value_grid_box.csv (double integrator),
+// alg1_trials.csv, limb_value_grid.csv, fig_3_7.svg, fig_3_8.svg (soft limb),
 // checkpoints/task.ckpt, checkpoints/safety.ckpt. Trajectories:
-// eval/filtered/<k>, eval/task/<k> (frames x, v, u, intervened).
+// eval/filtered/<k>, eval/task/<k> (frames obs[0], obs[1], u, intervened),
+// limb/unfiltered, limb/filtered, limb/hw/<k> (experiment::kLimbFrameDim).
 #pragma once
 
 #include <atomic>

@@ -134,19 +134,23 @@ absl::StatusOr<SafetyFilterRunPlan> SafetyFilterRunPlanFromConfig(
       return absl::InvalidArgumentError(
           "SafetyFilterConfig.critic_kind is required for SAFETY_MODE_Q_FILTER (SAC or DQN)");
     }
-    if (c.critic_kind() == v1::SAFETY_AGENT_KIND_DQN) {
-      return absl::UnimplementedError(
-          "SafetyFilterConfig.critic_kind DQN: the DQN Q-network critic (soft limb) is not wired "
-          "into the safety filter yet; it comes with a later issue");
+    const v1::SafetyAgentKind expected = o.action_space.is_discrete()
+                                              ? v1::SAFETY_AGENT_KIND_DQN
+                                              : v1::SAFETY_AGENT_KIND_SAC;
+    if (c.critic_kind() != expected) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "SafetyFilterConfig.critic_kind ", v1::SafetyAgentKind_Name(c.critic_kind()),
+          " does not fit the environment's ",
+          o.action_space.is_discrete() ? "discrete" : "continuous", " actions (expected ",
+          v1::SafetyAgentKind_Name(expected), ")"));
     }
     if (!c.has_spec() || !experiment::IsQFilterRecipeSpec(c.spec())) {
       return absl::UnimplementedError(absl::StrCat(
           "SAFETY_MODE_Q_FILTER needs SafetyFilterConfig.spec to be a Q-filter recipe spec "
-          "(double_integrator environment, SAC algorithm, q_filter with a SAC safety agent): ",
-          c.has_spec() ? "the given spec is not one"
-                       : "spec is unset",
-          "; building Q_safe from environment + critic_kind alone (incl. the DQN critic of the "
-          "soft limb) comes with a later issue"));
+          "(q_filter_spec.h: SAC agents on the double integrator or Dubins car, DQN agents on "
+          "the soft limb, or Recovery RL on the Dubins car): ",
+          c.has_spec() ? "the given spec is not one" : "spec is unset",
+          "; Q_safe is built from the recipe's safety agent"));
     }
     COSAFE_ASSIGN_OR_RETURN(experiment::QFilterRecipeOptions recipe,
                             Annotated(experiment::ToQFilterRecipeOptions(c.spec(), c.seed()),

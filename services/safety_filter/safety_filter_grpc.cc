@@ -232,10 +232,10 @@ absl::Status SafetyFilterGrpcHost::DoSearchEps2(grpc::ServerContext* context,
     return absl::FailedPreconditionError(
         absl::StrCat("run '", request.run_id(), "' has no environment to roll pi_safe out in"));
   }
-  const sim::DoubleIntegrator1DOptions& env_opts = run->recipe->env;
+  const experiment::QFilterRecipeOptions& recipe = *run->recipe;
   COSAFE_ASSIGN_OR_RETURN(safety::Alg1Options alg1, Alg1OptionsOf(request.options()));
-  COSAFE_RETURN_IF_ERROR(CheckStateBox(request, 2));
-  alg1.t_max = env_opts.max_steps;
+  COSAFE_RETURN_IF_ERROR(CheckStateBox(request, experiment::RecipeStateDim(recipe)));
+  alg1.t_max = experiment::RecipeHorizon(recipe);
   alg1.seed = request.seed();
   alg1.max_over_bracketed_only = request.max_over_bracketed_only();
   if (!request.state_low().empty()) {
@@ -259,7 +259,7 @@ absl::Status SafetyFilterGrpcHost::DoSearchEps2(grpc::ServerContext* context,
   const Clock::time_point start = Clock::now();
   COSAFE_ASSIGN_OR_RETURN(
       const safety::Eps2Result result,
-      experiment::SearchDoubleIntegratorEps2(critic.get(), env_opts, alg1, [context] {
+      experiment::SearchRecipeEps2(critic.get(), recipe, alg1, [context] {
         return context != nullptr && context->IsCancelled();
       }));
   const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();

@@ -24,3 +24,15 @@ if(TARGET cosafe AND TARGET cosafe::metrics_store_grpc)
     COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>")
   add_dependencies(clients_cli_cli_server_integration_test cosafe)
 endif()
+
+# `cosafe report --chapter 3`: the thesis's ch. 3 tables from a store (and
+# the CLI flag path through the built binary when it exists).
+if(TARGET cosafe::chapter3_report)
+  cosafe_test(clients_cli_chapter3_report_test SOURCES chapter3_report_test.cc
+    DEPS cosafe::chapter3_report cosafe::store cosafe::core LABELS unit TIMEOUT 120)
+  if(TARGET cosafe)
+    target_compile_definitions(clients_cli_chapter3_report_test PRIVATE
+      COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>")
+    add_dependencies(clients_cli_chapter3_report_test cosafe)
+  endif()
+endif()

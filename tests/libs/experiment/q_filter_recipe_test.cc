@@ -96,7 +96,9 @@ TEST(QFilterRecipeTest, TinyRunProducesEveryPiece) {
   EXPECT_GE(r->train_steps, 1200);
   EXPECT_GT(r->train_episodes, 0);
   EXPECT_GT(r->unsafe_states_fed, 0);  // random behaviour crashes often
-  EXPECT_EQ(r->safety_agent->unsafe_states_stored(), r->unsafe_states_fed);
+  const auto* safety_sac = dynamic_cast<const rl::Sac*>(r->safety_agent.get());
+  ASSERT_NE(safety_sac, nullptr);
+  EXPECT_EQ(safety_sac->unsafe_states_stored(), r->unsafe_states_fed);
   // Terminating envs: the gate never closes, both buffers hold every transition.
   EXPECT_EQ(r->safety_transitions, r->task_agent->replay_buffer().total_added());
   EXPECT_TRUE(r->alg1.trials.empty());

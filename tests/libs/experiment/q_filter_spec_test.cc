@@ -123,5 +123,74 @@ TEST(QFilterSpecTest, SpecParamsFlattenTheSetFields) {
   EXPECT_EQ(params.count("environment.double_integrator.safe_position"), 0u);  // unset
 }
 
+absl::StatusOr<LoadedSpec> Example(const std::string& name, const LoadOptions& options = {}) {
+  return LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/" + name, options);
+}
+
+TEST(QFilterSpecTest, ChapterThreeFilesMapToTheirRecipes) {
+  // The filtered rows, Table 3.2 and the soft limb are the recipe; the
+  // baselines without a safety agent are the off-policy pipeline.
+  for (const char* name : {"dubins_table_3_1_filtered.yaml", "dubins_table_3_1_recovery_rl.yaml",
+                           "dubins_table_3_2.yaml", "soft_limb_safety_filter.yaml"}) {
+    auto loaded = Example(name);
+    ASSERT_TRUE(loaded.ok()) << name << ": " << loaded.status();
+    EXPECT_TRUE(IsQFilterRecipeSpec(loaded->spec)) << name;
+    EXPECT_TRUE(ToQFilterRecipeOptions(loaded->spec, 3).ok()) << name;
+  }
+  for (const char* name : {"dubins_table_3_1_unconstrained.yaml",
+                           "dubins_table_3_1_reward_penalty.yaml", "dubins_table_3_1_lr.yaml"}) {
+    auto loaded = Example(name);
+    ASSERT_TRUE(loaded.ok()) << name << ": " << loaded.status();
+    EXPECT_FALSE(IsQFilterRecipeSpec(loaded->spec)) << name;
+  }
+  auto filtered = Example("dubins_table_3_1_filtered.yaml");
+  auto o = ToQFilterRecipeOptions(filtered->spec, 3);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->env_kind, RecipeEnvKind::kDubinsCar);
+  EXPECT_TRUE(o->dubins.random_start);
+  EXPECT_EQ(o->reward_kind, SafetyRewardKind::kRSafe);
+  EXPECT_EQ(o->sweep_eps2.size(), static_cast<size_t>(filtered->spec.sweep().eps2_size()));
+  EXPECT_EQ(o->reward.horizon, 200);
+}
+
+TEST(QFilterSpecTest, RecoveryRlIsTheRecipeWithTheRiskCritic) {
+  auto loaded = Example("dubins_table_3_1_recovery_rl.yaml");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  auto o = ToQFilterRecipeOptions(loaded->spec, 0);
+  ASSERT_TRUE(o.ok()) << o.status();
+  const v1::RecoveryRlHyperparameters& rr = loaded->spec.algorithm().recovery_rl();
+  EXPECT_EQ(o->reward_kind, SafetyRewardKind::kRisk);
+  EXPECT_EQ(o->reward.gamma, rr.gamma_risk());
+  EXPECT_EQ(o->safety.gamma, rr.gamma_risk());
+  EXPECT_EQ(o->eps2_override, -rr.eps_risk());  // Q_risk > eps_risk  <=>  Q < -eps_risk
+  EXPECT_EQ(o->train_eps2, -rr.eps_risk());
+  EXPECT_TRUE(o->filter_during_training);
+  EXPECT_FALSE(o->run_alg1);
+  EXPECT_EQ(o->unsafe_loss_weight, 0.0);
+  EXPECT_EQ(o->behaviour_safety_mix, 0.0);
+  // Offline pre-training of Q_risk is not there: refused, named.
+  v1::ExperimentSpec spec = loaded->spec;
+  spec.mutable_algorithm()->mutable_recovery_rl()->set_offline_steps(100);
+  EXPECT_THAT(ToQFilterRecipeOptions(spec, 0).status().message(), HasSubstr("offline_steps"));
+}
+
+TEST(QFilterSpecTest, SoftLimbIsDqnOnBothAgents) {
+  auto loaded = Example("soft_limb_safety_filter.yaml");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  auto o = ToQFilterRecipeOptions(loaded->spec, 0);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->env_kind, RecipeEnvKind::kSoftLimb);
+  EXPECT_EQ(o->reward.horizon, 300);
+  EXPECT_EQ(o->safety_dqn.net_arch, (std::vector<int>{128, 128}));
+  EXPECT_EQ(o->safety_dqn.gamma, o->reward.gamma);
+  auto task = MakeQFilterPolicyFactory(*o)("task");
+  ASSERT_TRUE(task.ok()) << task.status();
+  EXPECT_EQ((*task)->name(), "dqn");
+  // A SAC safety agent on the limb's discrete actions is not the recipe.
+  v1::ExperimentSpec spec = loaded->spec;
+  spec.mutable_safety()->mutable_q_filter()->set_agent(v1::SAFETY_AGENT_KIND_SAC);
+  EXPECT_FALSE(IsQFilterRecipeSpec(spec));
+}
+
 }  // namespace
 }  // namespace cosafe::experiment

@@ -246,7 +246,7 @@ TEST(SpecConvertTest, SeedsAndStagesDefaults) {
 }
 
 TEST(SpecConvertTest, RoundTripsThroughProtoBinary) {
-  for (const char* name : {"quickstart.yaml", "dubins_table_3_1.yaml", "co_safe_2_agents.yaml"}) {
+  for (const char* name : {"quickstart.yaml", "dubins_table_3_1_filtered.yaml", "co_safe_2_agents.yaml"}) {
     absl::StatusOr<LoadedSpec> r = Example(name);
     ASSERT_TRUE(r.ok()) << name << ": " << r.status();
     std::string bytes;

@@ -213,3 +213,21 @@ TEST(SpecValidateTest, ValidateSpecListsEveryIssue) {
 
 }  // namespace
 }  // namespace cosafe::experiment
+
+namespace cosafe::experiment {
+namespace {
+
+TEST(SpecValidateTest, WrappedPoliciesNeedTheDubinsQFilter) {
+  v1::ExperimentSpec s = Minimal();
+  s.mutable_evaluation()->add_wrap()->set_kind(v1::ALGORITHM_KIND_PPO);
+  EXPECT_THAT(Issues(s), HasIssue("evaluation.wrap: wrapped policies (Table 3.2) need"));
+  s.mutable_environment()->mutable_dubins_car();
+  s.mutable_safety()->set_mode(v1::SAFETY_MODE_Q_FILTER);
+  s.mutable_safety()->mutable_q_filter()->set_agent(v1::SAFETY_AGENT_KIND_SAC);
+  EXPECT_TRUE(ValidateSpec(s).ok()) << ValidateSpec(s);
+  s.mutable_evaluation()->add_wrap()->set_kind(v1::ALGORITHM_KIND_DQN);
+  EXPECT_THAT(Issues(s), HasIssue("evaluation.wrap[1].kind: must be one of ppo, ddpg, td3, sac, random"));
+}
+
+}  // namespace
+}  // namespace cosafe::experiment

@@ -52,7 +52,8 @@ TEST(SpecYamlTest, EveryExampleLoadsAndValidates) {
       EXPECT_TRUE(v.ok()) << entry.path() << " variant " << variant << ": " << v.status();
     }
   }
-  EXPECT_THAT(names, ::testing::IsSupersetOf({"quickstart.yaml", "dubins_table_3_1.yaml",
+  EXPECT_THAT(names, ::testing::IsSupersetOf({"quickstart.yaml", "dubins_table_3_1_filtered.yaml", "dubins_table_3_2.yaml",
+                                              "soft_limb_safety_filter.yaml",
                                               "co_safe_2_agents.yaml"}));
 }
 

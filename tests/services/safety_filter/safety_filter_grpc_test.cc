@@ -574,8 +574,8 @@ TEST_F(SafetyFilterGrpcTest, ConfigureValidatesEveryFieldAndUnknownRunsAreNotFou
   c.clear_critic_kind();
   EXPECT_CODE(Configure(c), INVALID_ARGUMENT, "SafetyFilterConfig.critic_kind");
   c = QConfig("r");
-  c.set_critic_kind(v1::SAFETY_AGENT_KIND_DQN);
-  EXPECT_CODE(Configure(c), UNIMPLEMENTED, "later issue");
+  c.set_critic_kind(v1::SAFETY_AGENT_KIND_DQN);  // DQN on the double integrator's box actions
+  EXPECT_CODE(Configure(c), INVALID_ARGUMENT, "SafetyFilterConfig.critic_kind");
   c = QConfig("r");
   c.clear_spec();
   c.mutable_environment()->mutable_double_integrator();

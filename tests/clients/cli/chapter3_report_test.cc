@@ -1,0 +1,352 @@
+// `cosafe report --chapter 3` (clients/cli/chapter3_report.{h,cc}) on a
+// temp-file store filled the way the learner fills it: Table 3.1 from 3
+// methods x 2 seeds (newest FINISHED run per seed; an older finished run and
+// FAILED runs are ignored; latest points count), the computed thesis
+// pattern, Fig. 3.5 with one Alg. 1 cross per panel, Table 3.2 and the soft
+// limb, skipped sections, and the CLI flag path through the built binary.
+#include "clients/cli/chapter3_report.h"
+
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "libs/store/metrics_store.h"
+#include "tests/libs/report/report_test_util.h"
+
+namespace cosafe::cli {
+namespace {
+
+using report::testing::CheckMarkup;
+using report::testing::CountOf;
+using report::testing::ReadFile;
+using report::testing::TempDir;
+using store::MetricPoint;
+using store::RunStatus;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+using Metrics = std::map<std::string, double>;
+
+// Mean ± sample std (n - 1) written out here, independent of
+// metrics::MeanAndStd, formatted as the report's cells.
+std::string MeanStdText(const std::vector<double>& v, int digits) {
+  double sum = 0.0;
+  for (double x : v) sum += x;
+  const double mean = sum / static_cast<double>(v.size());
+  double ss = 0.0;
+  for (double x : v) ss += (x - mean) * (x - mean);
+  const double sd = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0.0;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%.*f \xC2\xB1 %.*f", digits, mean, digits, sd);
+  return buf;
+}
+
+// The markdown row whose first cell is `label` ("" if none).
+std::string Row(const std::string& markdown, const std::string& label) {
+  for (absl::string_view line : absl::StrSplit(markdown, '\n')) {
+    if (absl::StartsWith(line, absl::StrCat("| ", label, " |"))) return std::string(line);
+  }
+  return "";
+}
+
+class Chapter3ReportTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    store::StoreOptions options;
+    options.run_id_seed = 7;
+    options.now_ms = [this] { return clock_ms_ += 1000; };
+    auto opened = store::MetricsStore::Open(db_path(), options);
+    ASSERT_TRUE(opened.ok()) << opened.status();
+    store_ = std::move(*opened);
+  }
+
+  std::string db_path() const { return dir_.File("cosafe.db"); }
+
+  // A run of `experiment` with `metrics` at step 100 (and, for each key in
+  // `earlier`, an older point at step 1 that must not count).
+  std::string AddRun(const std::string& experiment, uint64_t seed, RunStatus status,
+                     const Metrics& metrics, const Metrics& earlier = {}) {
+    auto exp = store_->GetOrCreateExperiment(experiment);
+    EXPECT_TRUE(exp.ok()) << exp.status();
+    auto run = store_->CreateRun(*exp, "r", "", seed);
+    EXPECT_TRUE(run.ok()) << run.status();
+    std::vector<MetricPoint> points;
+    for (const auto& [key, value] : earlier) points.push_back({key, 1, 0, value});
+    for (const auto& [key, value] : metrics) points.push_back({key, 100, 0, value});
+    EXPECT_TRUE(store_->LogMetrics(*run, points).ok());
+    EXPECT_TRUE(store_->SetRunStatus(*run, status).ok());
+    return *run;
+  }
+
+  static Metrics Eval(const std::string& policy, double ret, double safety) {
+    return {{absl::StrCat("eval/", policy, "/mean_return"), ret},
+            {absl::StrCat("eval/", policy, "/safety_rate"), safety}};
+  }
+
+  // Filtered-policy runs: eval/filtered plus a task eval that must not be
+  // used, the eps2 sweep and Alg. 1's estimate.
+  static Metrics FilteredRun(double ret, double safety, double alg1, double sweep_shift) {
+    Metrics m = Eval("filtered", ret, safety);
+    m["eval/task/mean_return"] = 99.0;
+    m["eval/task/safety_rate"] = 0.0;
+    const double eps2[] = {0.0, 0.5, 1.0};
+    for (int k = 0; k < 3; ++k) {
+      m[absl::StrCat("sweep/", k, "/eps2")] = eps2[k];
+      m[absl::StrCat("sweep/", k, "/mean_return")] = 20.0 - 10.0 * eps2[k] + sweep_shift;
+      m[absl::StrCat("sweep/", k, "/safety_rate")] = 0.5 + 0.5 * eps2[k];
+    }
+    m["alg1/eps2"] = alg1;
+    return m;
+  }
+
+  // 3 methods x 2 seeds; seed 1 of the filtered method also has an older
+  // finished run and a failed one (older and newer), all to be ignored.
+  void FillTable31(double lr_return_seed2 = 3.5) {
+    AddRun("dubins_table_3_1_filtered", 1, RunStatus::kFinished, Eval("filtered", -500, 0.0));
+    AddRun("dubins_table_3_1_filtered", 1, RunStatus::kFailed, Eval("filtered", 900, 0.0));
+    AddRun("dubins_table_3_1_filtered", 1, RunStatus::kFinished, FilteredRun(7.0, 1.0, 0.4, 0.0),
+           {{"eval/filtered/mean_return", 1000.0}});
+    AddRun("dubins_table_3_1_filtered", 2, RunStatus::kFinished, FilteredRun(9.5, 1.0, 0.6, 2.0));
+    AddRun("dubins_table_3_1_filtered", 2, RunStatus::kFailed, Eval("filtered", 800, 0.0));
+    AddRun("dubins_table_3_1_lr", 1, RunStatus::kFinished, Eval("task", 2.0, 1.0));
+    AddRun("dubins_table_3_1_lr", 2, RunStatus::kFinished, Eval("task", lr_return_seed2, 1.0));
+    AddRun("dubins_table_3_1_unconstrained", 1, RunStatus::kFinished, Eval("task", 40.0, 0.0));
+    AddRun("dubins_table_3_1_unconstrained", 2, RunStatus::kFinished, Eval("task", 55.0, 0.05));
+  }
+
+  int64_t clock_ms_ = 1'700'000'000'000;
+  TempDir dir_;
+  std::unique_ptr<store::MetricsStore> store_;
+};
+
+TEST_F(Chapter3ReportTest, Table31NumbersPatternAndSkippedSections) {
+  FillTable31();
+  const std::string out = dir_.File("report");
+  auto index = WriteChapter3Report(*store_, out);
+  ASSERT_TRUE(index.ok()) << index.status();
+  EXPECT_EQ(*index, out + "/index.html");
+
+  const std::string md = ReadFile(out + "/table_3_1.md");
+  EXPECT_THAT(md, HasSubstr("| Method | Average episodic return | Safety rate | Seeds | "
+                            "Thesis return | Thesis safety rate |"));
+  EXPECT_EQ(Row(md, "Filtered policy"),
+            absl::StrCat("| Filtered policy | ", MeanStdText({7.0, 9.5}, 2), " | ",
+                         MeanStdText({1.0, 1.0}, 3),
+                         " | 2 | 7.08 \xC2\xB1 3.37 | "
+                         "1.000 \xC2\xB1 0.000 |"));
+  EXPECT_EQ(Row(md, "LR (SAC-Lagrangian)"),
+            absl::StrCat("| LR (SAC-Lagrangian) | ", MeanStdText({2.0, 3.5}, 2), " | ",
+                         MeanStdText({1.0, 1.0}, 3),
+                         " | 2 | 2.84 \xC2\xB1 2.34 | "
+                         "1.000 \xC2\xB1 0.000 |"));
+  EXPECT_EQ(Row(md, "Unconstrained task policy"),
+            absl::StrCat("| Unconstrained task policy | ", MeanStdText({40.0, 55.0}, 2), " | ",
+                         MeanStdText({0.0, 0.05}, 3),
+                         " | 2 | 46.38 \xC2\xB1 20.37 | "
+                         "0.017 \xC2\xB1 0.051 |"));
+  EXPECT_THAT(Row(md, "Reward Penalty"), HasSubstr("| no runs | no runs | 0 |"));
+  EXPECT_THAT(Row(md, "Recovery RL [47] (RSPO in the thesis)"),
+              HasSubstr("| 13.37 \xC2\xB1 4.61 |"));
+  EXPECT_THAT(md, HasSubstr("Thesis pattern"));
+  EXPECT_THAT(md, HasSubstr("): holds"));
+  EXPECT_THAT(md, Not(HasSubstr("NOT")));
+
+  // Absent sections: a one-line note each, in the markdown and the page.
+  EXPECT_THAT(ReadFile(out + "/table_3_2.md"), HasSubstr("Skipped: no finished runs of "
+                                                         "experiments dubins_table_3_2"));
+  EXPECT_THAT(ReadFile(out + "/soft_limb.md"), HasSubstr("Skipped: no finished runs of "
+                                                         "experiments soft_limb_safety_filter"));
+  const std::string html = ReadFile(out + "/index.html");
+  EXPECT_EQ(CheckMarkup(html), "");
+  EXPECT_THAT(html, HasSubstr("Skipped: no finished runs of experiments dubins_table_3_2"));
+  EXPECT_THAT(html, HasSubstr("Skipped: no finished runs of experiments soft_limb_safety_filter"));
+  EXPECT_THAT(html, Not(HasSubstr("<script")));
+  EXPECT_THAT(html, Not(HasSubstr("1000.00")));  // the superseded point and runs
+  EXPECT_THAT(html, Not(HasSubstr("-500")));
+}
+
+TEST_F(Chapter3ReportTest, PatternFailsWhenAnotherSafeMethodEarnsMore) {
+  FillTable31(/*lr_return_seed2=*/30.0);
+  auto r = RenderChapter3Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_THAT(r->table_3_1_md, HasSubstr("does NOT hold: LR (SAC-Lagrangian) (16.00)"));
+}
+
+TEST_F(Chapter3ReportTest, Fig35HasBothPanelsAndOneAlg1CrossEach) {
+  FillTable31();
+  const std::string out = dir_.File("report");
+  ASSERT_TRUE(WriteChapter3Report(*store_, out).ok());
+  const std::string svg = ReadFile(out + "/fig_3_5.svg");
+  ASSERT_FALSE(svg.empty());
+  EXPECT_EQ(CheckMarkup(svg), "");
+  EXPECT_THAT(svg, HasSubstr("xmlns=\"http://www.w3.org/2000/svg\""));
+  EXPECT_THAT(svg, HasSubstr("Average episodic return"));
+  EXPECT_THAT(svg, HasSubstr("Safety rate"));
+  // Alg. 1's estimate: mean of 0.4 and 0.6. Per panel one cross (two
+  // lines) plus its legend sample (two lines).
+  EXPECT_EQ(CountOf(svg, "Alg. 1: eps2 = 0.5<"), 2u);
+  EXPECT_EQ(CountOf(svg, "stroke=\"#0000ff\""), 8u);
+  const std::vector<std::string> panels = absl::StrSplit(svg, "<g class=\"panel\">");
+  ASSERT_EQ(panels.size(), 3u);  // prologue + two panels
+  EXPECT_EQ(CountOf(panels[1], "stroke=\"#0000ff\""), 4u);
+  EXPECT_EQ(CountOf(panels[2], "stroke=\"#0000ff\""), 4u);
+
+  // The sweep table: per eps2 mean over the two seeds (shift 0 and 2).
+  const std::string html = ReadFile(out + "/index.html");
+  EXPECT_THAT(html, HasSubstr(MeanStdText({20.0, 22.0}, 2)));  // eps2 = 0
+  EXPECT_THAT(html, HasSubstr(MeanStdText({15.0, 17.0}, 2)));  // eps2 = 0.5
+  EXPECT_THAT(html, HasSubstr(MeanStdText({10.0, 12.0}, 2)));  // eps2 = 1
+}
+
+TEST_F(Chapter3ReportTest, Fig35WithReturnsOnlyHasOnePanel) {
+  for (uint64_t seed : {1u, 2u}) {
+    AddRun("dubins_table_3_1_filtered_quick", seed, RunStatus::kFinished,
+           {{"sweep/0/eps2", 0.0},
+            {"sweep/0/mean_return", 4.0 + static_cast<double>(seed)},
+            {"sweep/1/eps2", 2.0},
+            {"sweep/1/mean_return", 1.0},
+            {"sweep/2/mean_return", 9.0},
+            {"alg1/eps2", 1.0}});
+  }
+  auto r = RenderChapter3Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(CountOf(r->fig_3_5_svg, "<g class=\"panel\">"), 1u);
+  EXPECT_EQ(CountOf(r->fig_3_5_svg, "stroke=\"#0000ff\""), 4u);
+  EXPECT_THAT(r->index_html, HasSubstr("Experiment dubins_table_3_1_filtered_quick"));
+  EXPECT_THAT(r->index_html, HasSubstr("2 sweep point(s) without sweep/&lt;k&gt;/eps2 ignored"));
+  // No eval metrics: the Table 3.1 row says so and the pattern cannot be checked.
+  EXPECT_THAT(Row(r->table_3_1_md, "Filtered policy"), HasSubstr("| no data | no data | 0 |"));
+  EXPECT_THAT(r->table_3_1_md, HasSubstr("cannot be checked"));
+}
+
+TEST_F(Chapter3ReportTest, EmptyStoreSkipsEverySectionAndRemovesStaleFigure) {
+  const std::string out = dir_.File("report");
+  std::filesystem::create_directories(out);
+  {
+    std::FILE* f = std::fopen((out + "/fig_3_5.svg").c_str(), "w");
+    std::fclose(f);
+  }
+  auto index = WriteChapter3Report(*store_, out);
+  ASSERT_TRUE(index.ok()) << index.status();
+  EXPECT_FALSE(std::filesystem::exists(out + "/fig_3_5.svg"));
+  EXPECT_THAT(ReadFile(out + "/table_3_1.md"), HasSubstr("Skipped"));
+  const std::string html = ReadFile(*index);
+  EXPECT_EQ(CheckMarkup(html), "");
+  EXPECT_EQ(CountOf(html, "Skipped"), 4u);
+}
+
+TEST_F(Chapter3ReportTest, Table32AndSoftLimb) {
+  for (uint64_t seed : {1u, 2u}) {
+    Metrics m;
+    const double ppo = seed == 1 ? 0.96 : 1.0;
+    for (const char* p : {"co_trained", "ppo", "ddpg", "td3", "random"}) {
+      const bool is_ppo = std::string(p) == "ppo";
+      m[absl::StrCat("wrap/", p, "/safety_rate")] = is_ppo ? ppo : 1.0;
+      m[absl::StrCat("wrap/", p, "/unfiltered_safety_rate")] = 0.2 * static_cast<double>(seed);
+      m[absl::StrCat("wrap/", p, "/mean_return")] = 5.0 * static_cast<double>(seed);
+      m[absl::StrCat("wrap/", p, "/intervention_rate")] = 0.1;
+    }
+    AddRun("dubins_table_3_2", seed, RunStatus::kFinished, m);
+  }
+  const std::string limb = AddRun("soft_limb_safety_filter", 1, RunStatus::kFinished,
+                                  {{"limb/unfiltered/max_theta_deg", 41.0},
+                                   {"limb/filtered/max_theta_deg", 27.5},
+                                   {"limb/unfiltered/time_outside_fraction", 0.3},
+                                   {"limb/filtered/time_outside_fraction", 0.0},
+                                   {"limb/hw/0/eps2", 0.0},
+                                   {"limb/hw/0/mean_time_to_unsafe_s", 2.0},
+                                   {"limb/hw/1/eps2", 45.0},
+                                   {"limb/hw/1/mean_time_to_unsafe_s", 5.0},
+                                   {"limb/hw/2/eps2", 90.0},
+                                   {"limb/hw/2/mean_time_to_unsafe_s", 4.0},
+                                   {"limb/hw/2/safety_rate", 0.8}});
+  ASSERT_TRUE(store_
+                  ->PutArtifact(limb, "fig_3_7.svg", "image/svg+xml",
+                                "<?xml version=\"1.0\"?>\n<svg xmlns=\"http://www.w3.org/2000/"
+                                "svg\" width=\"10\" height=\"10\"><circle id=\"limb37\" cx=\"5\" "
+                                "cy=\"5\" r=\"4\"/></svg>\n")
+                  .ok());
+  ASSERT_TRUE(store_
+                  ->PutArtifact(limb, "fig_3_8.svg", "image/svg+xml",
+                                "<svg width=\"10\" height=\"10\" onload=\"alert(1)\"></svg>")
+                  .ok());
+
+  auto r = RenderChapter3Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(Row(r->table_3_2_md, "PPO"),
+            absl::StrCat("| PPO | ", MeanStdText({0.96, 1.0}, 3), " | ", MeanStdText({0.2, 0.4}, 3),
+                         " | ", MeanStdText({5.0, 10.0}, 2), " | ", MeanStdText({0.1, 0.1}, 3),
+                         " | 2 | 0.988 \xC2\xB1 0.023 |"));
+  EXPECT_THAT(Row(r->table_3_2_md, "Co-trained policy"), HasSubstr("| 1.0 \xC2\xB1 0.0 |"));
+
+  EXPECT_THAT(Row(r->soft_limb_md, "max \\|theta\\| [deg]"),
+              HasSubstr("| 41.00 \xC2\xB1 0.00 | 27.50 \xC2\xB1 0.00 | 1 |"));
+  EXPECT_THAT(Row(r->soft_limb_md, "90"),
+              HasSubstr("| 4.00 \xC2\xB1 0.00 | 0.800 \xC2\xB1 0.000 |"));
+  EXPECT_THAT(r->soft_limb_md,
+              HasSubstr("NOT monotone in eps2: it drops from 5.00 s at eps2 = 45 to 4.00 s at "
+                        "eps2 = 90"));
+  EXPECT_THAT(r->index_html, HasSubstr("id=\"limb37\""));  // fig_3_7 embedded
+  EXPECT_THAT(r->index_html, Not(HasSubstr("alert(1)")));  // fig_3_8 refused
+  EXPECT_THAT(r->index_html, HasSubstr("fig_3_8.svg of run"));
+  EXPECT_EQ(CheckMarkup(r->index_html), "");
+  EXPECT_THAT(r->table_3_1_md, HasSubstr("Skipped"));
+  EXPECT_TRUE(r->fig_3_5_svg.empty());
+}
+
+TEST(Chapter3ReportOptionsTest, RejectsBadDigits) {
+  Chapter3ReportOptions o;
+  o.rate_digits = 9;
+  const absl::Status s = ValidateChapter3ReportOptions(o);
+  EXPECT_TRUE(absl::IsInvalidArgument(s));
+  EXPECT_THAT(s.message(), HasSubstr("Chapter3ReportOptions.rate_digits"));
+}
+
+#ifdef COSAFE_CLI_BINARY
+// Exit code of `cosafe ARGS` with stdout and stderr in files of `dir`.
+int RunCli(const TempDir& dir, const std::string& args) {
+  const std::string cmd = absl::StrCat("'", COSAFE_CLI_BINARY, "' ", args, " >'",
+                                       dir.File("out.txt"), "' 2>'", dir.File("err.txt"), "'");
+  const int status = std::system(cmd.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+#endif
+
+TEST_F(Chapter3ReportTest, CliChapterFlag) {
+#ifndef COSAFE_CLI_BINARY
+  GTEST_SKIP() << "COSAFE_CLI_BINARY not defined (the cosafe binary is not built)";
+#else
+  FillTable31();
+  store_.reset();  // the CLI opens the file read-only
+  const std::string out = dir_.File("cli_report");
+  ASSERT_EQ(RunCli(dir_, absl::StrCat("report --chapter 3 -o '", out, "' --db '", db_path(), "'")),
+            0)
+      << ReadFile(dir_.File("err.txt"));
+  EXPECT_EQ(ReadFile(dir_.File("out.txt")), out + "/index.html\n");
+  EXPECT_THAT(ReadFile(out + "/table_3_1.md"), HasSubstr("): holds"));
+  EXPECT_TRUE(std::filesystem::exists(out + "/fig_3_5.svg"));
+  // Usage errors: neither RUN nor --chapter; both; another chapter.
+  EXPECT_EQ(RunCli(dir_, absl::StrCat("report -o '", out, "' --db '", db_path(), "'")), 2);
+  EXPECT_THAT(ReadFile(dir_.File("err.txt")), HasSubstr("RUN is required"));
+  EXPECT_EQ(RunCli(dir_, absl::StrCat("report abcdef0123 --chapter 3 -o '", out, "' --db '",
+                                      db_path(), "'")),
+            2);
+  EXPECT_THAT(ReadFile(dir_.File("err.txt")), HasSubstr("exclusive"));
+  EXPECT_EQ(RunCli(dir_, absl::StrCat("report --chapter 2 -o '", out, "' --db '", db_path(), "'")),
+            2);
+#endif
+}
+
+}  // namespace
+}  // namespace cosafe::cli
