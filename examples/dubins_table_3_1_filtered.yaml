@@ -42,7 +42,7 @@ safety:
     sac:
       learning_starts: 1000
       batch_size: 256
-      gradient_steps: 4
+      gradient_steps: 2   # one update per two transitions (4 was slower and no better, docs/RESULTS.md)
       net_arch: [128, 128]
     gamma: 0.99
     gate: true
@@ -68,11 +68,10 @@ output:
 
 variants:
   quick:
-    description: 2 seeds, short budget (CI)
+    description: one seed, the full budget (CI, about 90 s)
     set:
       - name=dubins_table_3_1_filtered_quick
-      - seeds=[0, 1]
-      - budget.total_steps=6000
-      - evaluation.episodes=20
-      - sweep.eps2=[0, 40]
-      - safety.q_filter.eps2.alg1.restarts=6
+      - seeds=[1]
+      - evaluation.episodes=50
+      - sweep.eps2=[0, 20, 40]
+      - safety.q_filter.eps2.alg1.restarts=10

@@ -15,7 +15,7 @@ algorithm:
   kind: recovery_rl
   recovery_rl:
     task: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [64, 64]}
-    recovery: {learning_starts: 1000, batch_size: 256, gradient_steps: 4, net_arch: [128, 128]}
+    recovery: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [128, 128]}
     eps_risk: 0.3
     gamma_risk: 0.8
 safety:
@@ -27,9 +27,9 @@ evaluation:
   deterministic: true
 variants:
   quick:
-    description: 2 seeds, short budget (CI)
+    description: one seed, a third of the budget (CI)
     set:
       - name=dubins_table_3_1_recovery_rl_quick
-      - seeds=[0, 1]
-      - budget.total_steps=6000
+      - seeds=[1]
+      - budget.total_steps=20000
       - evaluation.episodes=20

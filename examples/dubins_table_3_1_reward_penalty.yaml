@@ -21,9 +21,9 @@ evaluation:
   deterministic: true
 variants:
   quick:
-    description: 2 seeds, short budget (CI)
+    description: one seed, a third of the budget (CI)
     set:
       - name=dubins_table_3_1_reward_penalty_quick
-      - seeds=[0, 1]
-      - budget.total_steps=6000
+      - seeds=[1]
+      - budget.total_steps=20000
       - evaluation.episodes=20

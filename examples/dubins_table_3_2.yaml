@@ -19,7 +19,7 @@ safety:
   mode: q_filter
   q_filter:
     agent: sac
-    sac: {learning_starts: 1000, batch_size: 256, gradient_steps: 4, net_arch: [128, 128]}
+    sac: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [128, 128]}
     gamma: 0.99
     gate: true
     unsafe_loss_weight: 1.0
@@ -41,11 +41,11 @@ evaluation:
     - kind: random
 variants:
   quick:
-    description: 2 seeds, short budgets (CI)
+    description: one seed, a third of the budget (CI)
     set:
       - name=dubins_table_3_2_quick
-      - seeds=[0, 1]
-      - budget.total_steps=6000
+      - seeds=[1]
+      - budget.total_steps=20000
       - evaluation.episodes=20
       - evaluation.wrap_steps=3000
       - safety.q_filter.eps2.alg1.restarts=6

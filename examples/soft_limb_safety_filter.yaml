@@ -35,7 +35,7 @@ safety:
     eps2:
       alg1: {restarts: 20, step_size: 2.0, normalize_gradient: true, tolerance: 0.01, max_iterations: 100}
 budget:
-  total_steps: 40000
+  total_steps: 200000    # about 30 s: the limb simulator and DQN are cheap
 evaluation:
   episodes: 50
   deterministic: true
@@ -46,6 +46,6 @@ variants:
     description: short budget (CI)
     set:
       - name=soft_limb_safety_filter_quick
-      - budget.total_steps=6000
+      - budget.total_steps=60000
       - evaluation.episodes=10
       - safety.q_filter.eps2.alg1.restarts=4
