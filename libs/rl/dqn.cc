@@ -76,45 +76,23 @@ Dqn::Dqn(const sim::Space& obs_space, const sim::Space& action_space, const DqnO
         a.lr = options.learning_rate;
         return a;
       }()),
-      epsilon_(options.exploration_initial_eps),
-      unsafe_rng_(core::DeriveSeed(options.seed, 5)) {
+      epsilon_(options.exploration_initial_eps) {
   nn::InitMlp(q_net_, nn::MlpInit::TorchDefault(), init_rng_);
   q_target_ = q_net_;
-  if (options.unsafe_loss_weight > 0.0) unsafe_states_.resize(obs_dim_, options.unsafe_buffer_size);
+  if (options.unsafe_loss_weight > 0.0) {
+    unsafe_states_ = UnsafeStateBuffer(obs_dim_, options.unsafe_buffer_size,
+                                       core::DeriveSeed(options.seed, 5));
+  }
 }
 
 absl::Status Dqn::AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) {
-  if (!(options_.unsafe_loss_weight > 0.0)) {
-    return absl::FailedPreconditionError(
-        "dqn: AddUnsafeStates needs unsafe_loss_weight > 0 (eq. 3.6 loss is off)");
-  }
-  if (states.rows() != obs_dim_) {
-    return absl::InvalidArgumentError(absl::StrCat("dqn: unsafe states have ", states.rows(),
-                                                   " rows, want ", obs_dim_));
-  }
-  if (!states.allFinite()) {
-    return absl::InvalidArgumentError("dqn: unsafe states must be finite");
-  }
-  const int64_t capacity = unsafe_states_.cols();
-  for (Eigen::Index j = 0; j < states.cols(); ++j) {
-    unsafe_states_.col(unsafe_pos_) = states.col(j).cast<float>();
-    unsafe_pos_ = (unsafe_pos_ + 1) % capacity;
-    unsafe_size_ = std::min(unsafe_size_ + 1, capacity);
-  }
-  return absl::OkStatus();
+  return unsafe_states_.Add("dqn", states);
 }
 
 bool Dqn::AccumulateUnsafeGradient() {
-  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_size_ == 0) return false;
+  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_states_.size() == 0) return false;
   const int bu = options_.unsafe_batch_size > 0 ? options_.unsafe_batch_size : options_.batch_size;
-  if (unsafe_batch_raw_.rows() != obs_dim_ || unsafe_batch_raw_.cols() != bu) {
-    unsafe_batch_raw_.resize(obs_dim_, bu);
-  }
-  for (int j = 0; j < bu; ++j) {
-    const auto k = static_cast<Eigen::Index>(
-        unsafe_rng_.UniformInt(static_cast<uint64_t>(unsafe_size_)));
-    unsafe_batch_raw_.col(j) = unsafe_states_.col(k).cast<double>();
-  }
+  unsafe_states_.Sample(bu, &unsafe_batch_raw_);
   PrepareObservations(unsafe_batch_raw_, &unsafe_batch_obs_);
   // V(x) = max_u Q(x, u); d|V - target| / dQ(x, u*) = sign(V - target).
   const nn::Mlp::Matrix& q = q_net_.Forward(unsafe_batch_obs_, ws_q_unsafe_);
@@ -241,7 +219,7 @@ void Dqn::AppendMetrics(std::vector<Metric>* out) const {
   if (options_.unsafe_loss_weight > 0.0) {
     out->push_back({"unsafe_loss", last_unsafe_loss_});
     out->push_back({"unsafe_v", last_unsafe_v_});
-    out->push_back({"unsafe_states", static_cast<double>(unsafe_size_)});
+    out->push_back({"unsafe_states", static_cast<double>(unsafe_states_.size())});
   }
 }
 

@@ -50,6 +50,7 @@
 #include "libs/nn/mlp.h"
 #include "libs/nn/optim.h"
 #include "libs/rl/off_policy.h"
+#include "libs/rl/unsafe_state_buffer.h"
 
 namespace cosafe::rl {
 
@@ -111,7 +112,7 @@ class Dqn : public OffPolicyAlgorithm {
   // row mismatch or a non-finite entry (nothing stored then).
   absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states);
   // Unsafe states currently stored (<= unsafe_buffer_size).
-  int64_t unsafe_states_stored() const { return unsafe_size_; }
+  int64_t unsafe_states_stored() const { return unsafe_states_.size(); }
   // L_unsafe (with its weight) and mean V over the unsafe batch of the
   // last Update (0 while the loss is off or the buffer is empty).
   double last_unsafe_loss() const { return last_unsafe_loss_; }
@@ -150,10 +151,7 @@ class Dqn : public OffPolicyAlgorithm {
   // Returns false (and touches nothing) when the loss is off or the buffer
   // is empty.
   bool AccumulateUnsafeGradient();
-  Eigen::MatrixXf unsafe_states_;  // obs_dim x unsafe_buffer_size (allocated iff w > 0)
-  int64_t unsafe_size_ = 0;
-  int64_t unsafe_pos_ = 0;
-  core::RandomStream unsafe_rng_;
+  UnsafeStateBuffer unsafe_states_;  // eq. 3.6's store (enabled iff w > 0)
   Eigen::MatrixXd unsafe_batch_raw_;
   Eigen::MatrixXf unsafe_batch_obs_, unsafe_dq_;
   std::vector<int32_t> unsafe_arg_;

@@ -103,8 +103,7 @@ Sac::Sac(const sim::Space& obs_space, const sim::Space& action_space, const SacO
       alpha_opt_(1, AdamWithLr(options.learning_rate)),
       lambda_(1),
       lambda_grad_(1),
-      lambda_opt_(1, AdamWithLr(cost.lambda_lr)),
-      unsafe_rng_(core::DeriveSeed(options.seed, 5)) {
+      lambda_opt_(1, AdamWithLr(cost.lambda_lr)) {
   target_entropy_ =
       std::isnan(options.target_entropy) ? -static_cast<double>(act_dim_) : options.target_entropy;
   nn::InitMlp(actor_, nn::MlpInit::TorchDefault(), init_rng_);
@@ -134,43 +133,20 @@ Sac::Sac(const sim::Space& obs_space, const sim::Space& action_space, const SacO
   ws_c_targ_.resize(cost_critics_.size());
   qs_.resize(std::max(critics_.size(), cost_critics_.size()));
   if (options.unsafe_loss_weight > 0.0) {
-    unsafe_states_.resize(obs_dim_, options.unsafe_buffer_size);
+    unsafe_states_ = UnsafeStateBuffer(obs_dim_, options.unsafe_buffer_size,
+                                       core::DeriveSeed(options.seed, 5));
     ws_q_unsafe_.resize(critics_.size());
   }
 }
 
 absl::Status Sac::AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) {
-  if (!(options_.unsafe_loss_weight > 0.0)) {
-    return absl::FailedPreconditionError(
-        "sac: AddUnsafeStates needs unsafe_loss_weight > 0 (eq. 3.6 loss is off)");
-  }
-  if (states.rows() != obs_dim_) {
-    return absl::InvalidArgumentError(absl::StrCat("sac: unsafe states have ", states.rows(),
-                                                   " rows, want ", obs_dim_));
-  }
-  if (!states.allFinite()) {
-    return absl::InvalidArgumentError("sac: unsafe states must be finite");
-  }
-  const int64_t capacity = unsafe_states_.cols();
-  for (Eigen::Index j = 0; j < states.cols(); ++j) {
-    unsafe_states_.col(unsafe_pos_) = states.col(j).cast<float>();
-    unsafe_pos_ = (unsafe_pos_ + 1) % capacity;
-    unsafe_size_ = std::min(unsafe_size_ + 1, capacity);
-  }
-  return absl::OkStatus();
+  return unsafe_states_.Add("sac", states);
 }
 
 bool Sac::PrepareUnsafeLoss() {
-  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_size_ == 0) return false;
+  if (!(options_.unsafe_loss_weight > 0.0) || unsafe_states_.size() == 0) return false;
   const int bu = options_.unsafe_batch_size > 0 ? options_.unsafe_batch_size : options_.batch_size;
-  if (unsafe_batch_raw_.rows() != obs_dim_ || unsafe_batch_raw_.cols() != bu) {
-    unsafe_batch_raw_.resize(obs_dim_, bu);
-  }
-  for (int j = 0; j < bu; ++j) {
-    const auto k = static_cast<Eigen::Index>(
-        unsafe_rng_.UniformInt(static_cast<uint64_t>(unsafe_size_)));
-    unsafe_batch_raw_.col(j) = unsafe_states_.col(k).cast<double>();
-  }
+  unsafe_states_.Sample(bu, &unsafe_batch_raw_);
   PrepareObservations(unsafe_batch_raw_, &unsafe_batch_obs_);
   // V(x) = min_i Q_i(x, tanh(mean(x))) with the current parameters.
   ActorHead(actor_.Forward(unsafe_batch_obs_, ws_actor_unsafe_), &unsafe_mean_, &unsafe_log_std_,
@@ -461,7 +437,7 @@ void Sac::AppendMetrics(std::vector<Metric>* out) const {
   if (options_.unsafe_loss_weight > 0.0) {
     out->push_back({"unsafe_loss", last_unsafe_loss_});
     out->push_back({"unsafe_v", last_unsafe_v_});
-    out->push_back({"unsafe_states", static_cast<double>(unsafe_size_)});
+    out->push_back({"unsafe_states", static_cast<double>(unsafe_states_.size())});
   }
   if (cost_.enabled) {
     out->push_back({"lambda", lambda()});

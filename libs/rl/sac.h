@@ -56,6 +56,7 @@
 #include "libs/nn/mlp.h"
 #include "libs/nn/optim.h"
 #include "libs/rl/off_policy.h"
+#include "libs/rl/unsafe_state_buffer.h"
 
 namespace cosafe::rl {
 
@@ -121,7 +122,7 @@ class Sac : public OffPolicyAlgorithm {
   // row mismatch or a non-finite value (nothing stored). Allocation-free.
   absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states);
   // Unsafe states currently stored (<= unsafe_buffer_size).
-  int64_t unsafe_states_stored() const { return unsafe_size_; }
+  int64_t unsafe_states_stored() const { return unsafe_states_.size(); }
   // L_unsafe (with its weight) and mean V over the unsafe batch of the
   // latest update (0 when the loss did not run).
   double last_unsafe_loss() const { return last_unsafe_loss_; }
@@ -205,10 +206,7 @@ class Sac : public OffPolicyAlgorithm {
   // Adds d(w * mean |V(x_u) - unsafe_value|) / d params of critic i to its
   // grads() (after the TD gradient was written; kAccumulate).
   void AccumulateUnsafeGradient(size_t i);
-  Eigen::MatrixXf unsafe_states_;  // obs_dim x unsafe_buffer_size (allocated iff w > 0)
-  int64_t unsafe_size_ = 0;
-  int64_t unsafe_pos_ = 0;
-  core::RandomStream unsafe_rng_;
+  UnsafeStateBuffer unsafe_states_;  // eq. 3.6's store (enabled iff w > 0)
   Eigen::MatrixXd unsafe_batch_raw_;
   Eigen::MatrixXf unsafe_batch_obs_, unsafe_mean_, unsafe_log_std_, unsafe_mask_, unsafe_a_,
       unsafe_sa_, unsafe_min_q_, unsafe_dq_;

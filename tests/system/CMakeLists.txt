@@ -16,6 +16,14 @@ cosafe_test(system_quickstart_pipeline_slow_test
 target_compile_definitions(system_quickstart_pipeline_slow_test PRIVATE
   COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(TARGET cosafe)
+  # Every chapter 3 experiment's quick variant through tools/run-chapter3.
+  cosafe_test(system_chapter3_quick_system_test
+    SOURCES chapter3_quick_system_test.cc
+    DEPS cosafe::store cosafe::core
+    LABELS system TIMEOUT 900)
+  target_compile_definitions(system_chapter3_quick_system_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(system_chapter3_quick_system_test cosafe)
   cosafe_test(system_cosafe_run_system_test
     SOURCES cosafe_run_system_test.cc
     DEPS cosafe::store cosafe::core
