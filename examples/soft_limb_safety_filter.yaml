@@ -46,6 +46,5 @@ variants:
     description: short budget (CI)
     set:
       - name=soft_limb_safety_filter_quick
-      - budget.total_steps=60000
+      - budget.total_steps=150000
       - evaluation.episodes=10
-      - safety.q_filter.eps2.alg1.restarts=4

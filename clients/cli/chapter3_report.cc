@@ -626,6 +626,155 @@ absl::StatusOr<std::string> InlineSvg(const std::string& bytes, const std::strin
   return bytes.substr(start, end + 6 - start);
 }
 
+// One soft-limb run's stored artifacts and trajectories, read once.
+struct LimbRunData {
+  std::vector<store::ArtifactInfo> artifacts;
+  std::vector<store::Trajectory> trajectories;
+
+  bool HasArtifact(absl::string_view name) const {
+    return std::any_of(artifacts.begin(), artifacts.end(),
+                       [&](const store::ArtifactInfo& a) { return a.name == name; });
+  }
+  // Episode 0 of the trajectory `name`, or null.
+  const store::Trajectory* Find(absl::string_view name) const {
+    for (const store::Trajectory& t : trajectories) {
+      if (t.name == name && t.episode == 0) return &t;
+    }
+    return nullptr;
+  }
+};
+
+// A figure rebuilt from one run's data: the SVG or why the data cannot be
+// drawn, and the parts of the data left out.
+struct Rebuilt {
+  absl::StatusOr<std::string> svg;
+  std::vector<std::string> notes;
+};
+
+// InvalidArgument unless `t` has the kLimbFrame* layout.
+absl::Status CheckLimbFrames(const store::Trajectory& t) {
+  if (t.frame_dim != experiment::kLimbFrameDim ||
+      t.frames.size() % static_cast<size_t>(experiment::kLimbFrameDim) != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("trajectory ", t.name, " has frame_dim ",
+                                                   t.frame_dim, " and ", t.frames.size(),
+                                                   " values, expected frame_dim ",
+                                                   experiment::kLimbFrameDim));
+  }
+  return absl::OkStatus();
+}
+
+double FrameValue(const store::Trajectory& t, int64_t frame, int column) {
+  return t.frames[static_cast<size_t>(frame * experiment::kLimbFrameDim + column)];
+}
+
+std::vector<report::Point2> ThetaPath(const store::Trajectory& t) {
+  std::vector<report::Point2> out;
+  for (int64_t n = 0; n < t.frame_count(); ++n) {
+    out.push_back({FrameValue(t, n, experiment::kLimbFrameThetaX),
+                   FrameValue(t, n, experiment::kLimbFrameThetaY)});
+  }
+  return out;
+}
+
+// Fig. 3.7 from the run's limb_value_grid.csv and its limb/unfiltered and
+// limb/filtered diamonds (a missing one is not drawn), as the learner's
+// EvaluateSoftLimb draws it: contours at 0, 90 and the run's filter/eps2.
+// The safe circle has the figure's default radius, 30 deg (the thesis's and
+// the experiment files' unsafe_angle_deg; the run does not store it as a
+// metric). nullopt without the grid.
+std::optional<Rebuilt> RebuildFig37(services::MetricsReader& reader, const RunData& run,
+                                    const LimbRunData& data) {
+  if (!data.HasArtifact(kLimbGridArtifact)) return std::nullopt;
+  Rebuilt out;
+  out.svg = [&]() -> absl::StatusOr<std::string> {
+    COSAFE_ASSIGN_OR_RETURN(const store::Artifact csv,
+                            reader.GetArtifact(run.run.run_id, kLimbGridArtifact));
+    COSAFE_ASSIGN_OR_RETURN(const report::NumericCsv table,
+                            report::ParseNumericCsv(csv.info.name.empty() ? csv.bytes : csv.bytes,
+                                                    kLimbGridArtifact));
+    COSAFE_ASSIGN_OR_RETURN(
+        const std::vector<const std::vector<double>*> columns,
+        report::RequireColumns(table, {"theta_x_deg", "theta_y_deg", "value"},
+                               kLimbGridArtifact));
+    report::LimbValueFigure figure;
+    COSAFE_ASSIGN_OR_RETURN(figure.value, report::GridFromRows(*columns[0], *columns[1],
+                                                               *columns[2], kLimbGridArtifact));
+    if (std::optional<double> eps2 = run.Get("filter/eps2");
+        eps2.has_value() && std::isfinite(*eps2) && *eps2 != 0.0 && *eps2 != 90.0) {
+      figure.contour_levels.push_back(*eps2);
+    }
+    for (const auto& [name, path] :
+         {std::pair<const char*, std::vector<report::Point2>*>{"limb/unfiltered",
+                                                               &figure.unfiltered},
+          {"limb/filtered", &figure.filtered}}) {
+      const store::Trajectory* t = data.Find(name);
+      if (t == nullptr) {
+        out.notes.push_back(absl::StrCat("trajectory ", name, " not stored: not drawn"));
+        continue;
+      }
+      COSAFE_RETURN_IF_ERROR(CheckLimbFrames(*t));
+      *path = ThetaPath(*t);
+    }
+    return report::RenderLimbValueFigure(figure);
+  }();
+  return out;
+}
+
+// Fig. 3.8 from the run's limb/hw/<k> trajectories (trial 0 per eps2, the
+// learner's panel) with limb/hw/<k>/{eps2,mean_time_to_unsafe_s}, one panel
+// per k in k's order; a trajectory without those metrics or without V on
+// every frame is left out. nullopt without limb/hw/<k> trajectories.
+std::optional<Rebuilt> RebuildFig38(const RunData& run, const LimbRunData& data) {
+  std::map<int, const store::Trajectory*> by_k;
+  for (const store::Trajectory& t : data.trajectories) {
+    std::vector<std::string> parts = absl::StrSplit(t.name, '/');
+    int k = 0;
+    if (t.episode == 0 && parts.size() == 3 && parts[0] == "limb" && parts[1] == "hw" &&
+        absl::SimpleAtoi(parts[2], &k) && k >= 0) {
+      by_k[k] = &t;
+    }
+  }
+  if (by_k.empty()) return std::nullopt;
+  Rebuilt out;
+  report::LimbEps2Figure figure;
+  for (const auto& [k, t] : by_k) {
+    const std::string prefix = absl::StrCat("limb/hw/", k, "/");
+    std::optional<double> eps2 = run.Get(prefix + "eps2");
+    std::optional<double> time = run.Get(prefix + "mean_time_to_unsafe_s");
+    if (!eps2.has_value() || !time.has_value()) {
+      out.notes.push_back(absl::StrCat("trajectory ", t->name, " left out: no ", prefix,
+                                       !eps2.has_value() ? "eps2" : "mean_time_to_unsafe_s"));
+      continue;
+    }
+    if (absl::Status s = CheckLimbFrames(*t); !s.ok()) {
+      out.notes.push_back(absl::StrCat("trajectory ", t->name, " left out: ", s.message()));
+      continue;
+    }
+    report::LimbEps2Panel panel;
+    panel.eps2 = *eps2;
+    panel.mean_time_s = *time;
+    panel.trials = kLimbHwTrials;
+    panel.theta_deg = ThetaPath(*t);
+    bool valued = true;
+    for (int64_t n = 0; n < t->frame_count(); ++n) {
+      valued = valued && FrameValue(*t, n, experiment::kLimbFrameHasValue) == 1.0;
+      panel.value.push_back(FrameValue(*t, n, experiment::kLimbFrameValue));
+    }
+    if (!valued || panel.theta_deg.size() < 2) {
+      out.notes.push_back(absl::StrCat("trajectory ", t->name, " left out: ",
+                                       valued ? "fewer than 2 frames" : "frames without V(x)"));
+      continue;
+    }
+    figure.panels.push_back(std::move(panel));
+  }
+  if (figure.panels.empty()) {
+    out.svg = absl::InvalidArgumentError("no limb/hw/<k> trajectory can be drawn");
+  } else {
+    out.svg = report::RenderLimbEps2Figure(figure);
+  }
+  return out;
+}
+
 absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& experiments,
                          const Chapter3ReportOptions& options, Output out) {
   out.Heading("Soft limb: safety filter on hardware (Figs. 3.7-3.8)");
