@@ -9,8 +9,8 @@ cosafe_library(cli_lib SOURCES query_commands.cc table.cc progress_bar.cc
 # `cosafe report --chapter 3` (chapter3_report.{h,cc}): the thesis's ch. 3
 # tables and figures from the metrics store.
 cosafe_library(chapter3_report SOURCES chapter3_report.cc
-  DEPS cosafe::metrics_reader cosafe::report cosafe::metrics cosafe::store cosafe::core
-    absl::status absl::statusor absl::strings)
+  DEPS cosafe::metrics_reader cosafe::report cosafe::experiment cosafe::metrics cosafe::store
+    cosafe::core absl::status absl::statusor absl::strings)
 
 # `cosafe report` (report_command.{h,cc}) defines cosafe_report_command;
 # `cosafe run` (run_command.{h,cc}) links the services named by

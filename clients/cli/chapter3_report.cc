@@ -20,9 +20,13 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "libs/core/status.h"
+#include "libs/experiment/soft_limb_eval.h"
 #include "libs/metrics/statistics.h"
 #include "libs/report/charts.h"
+#include "libs/report/csv.h"
+#include "libs/report/grid.h"
 #include "libs/report/html.h"
+#include "libs/report/soft_limb_figures.h"
 #include "libs/report/svg.h"
 
 namespace cosafe::cli {
@@ -33,6 +37,11 @@ using metrics::MeanStd;
 constexpr const char* kTable31Prefix = "dubins_table_3_1_";
 constexpr const char* kTable32Prefix = "dubins_table_3_2";
 constexpr const char* kSoftLimbPrefix = "soft_limb_safety_filter";
+constexpr const char* kLimbGridArtifact = "limb_value_grid.csv";
+// Trials behind each limb/hw/<k>/mean_time_to_unsafe_s: the learner's
+// LimbEvaluationOptions.trials, always its default 5 (the thesis's); the run
+// does not store the count, Fig. 3.8's panel titles show it.
+constexpr int kLimbHwTrials = 5;
 
 constexpr int kPanelWidth = 560;
 constexpr int kPanelHeight = 360;
@@ -690,8 +699,7 @@ std::optional<Rebuilt> RebuildFig37(services::MetricsReader& reader, const RunDa
     COSAFE_ASSIGN_OR_RETURN(const store::Artifact csv,
                             reader.GetArtifact(run.run.run_id, kLimbGridArtifact));
     COSAFE_ASSIGN_OR_RETURN(const report::NumericCsv table,
-                            report::ParseNumericCsv(csv.info.name.empty() ? csv.bytes : csv.bytes,
-                                                    kLimbGridArtifact));
+                            report::ParseNumericCsv(csv.bytes, kLimbGridArtifact));
     COSAFE_ASSIGN_OR_RETURN(
         const std::vector<const std::vector<double>*> columns,
         report::RequireColumns(table, {"theta_x_deg", "theta_y_deg", "value"},
@@ -775,8 +783,10 @@ std::optional<Rebuilt> RebuildFig38(const RunData& run, const LimbRunData& data)
   return out;
 }
 
+// `fig_3_7_svg` and `fig_3_8_svg` get the first experiment's rebuilt figures.
 absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& experiments,
-                         const Chapter3ReportOptions& options, Output out) {
+                         const Chapter3ReportOptions& options, Output out,
+                         std::string* fig_3_7_svg, std::string* fig_3_8_svg) {
   out.Heading("Soft limb: safety filter on hardware (Figs. 3.7-3.8)");
   bool any = false;
   for (const auto& [name, runs] : experiments) {
@@ -869,30 +879,66 @@ absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& exp
       }
     }
 
-    // Figures: the newest run that has each artifact.
-    for (const char* artifact : {"fig_3_7.svg", "fig_3_8.svg"}) {
-      for (const RunData& r : runs) {
-        COSAFE_ASSIGN_OR_RETURN(std::vector<store::ArtifactInfo> infos,
-                                reader.ListArtifacts(r.run.run_id));
-        if (std::none_of(infos.begin(), infos.end(),
-                         [&](const store::ArtifactInfo& a) { return a.name == artifact; })) {
+    // Figures: rebuilt from the newest run with the data, else the newest
+    // run's stored artifact.
+    std::vector<std::optional<LimbRunData>> loaded(runs.size());
+    auto load = [&](size_t i) -> absl::StatusOr<const LimbRunData*> {
+      if (!loaded[i].has_value()) {
+        LimbRunData d;
+        COSAFE_ASSIGN_OR_RETURN(d.artifacts, reader.ListArtifacts(runs[i].run.run_id));
+        COSAFE_ASSIGN_OR_RETURN(d.trajectories, reader.GetTrajectories(runs[i].run.run_id));
+        loaded[i] = std::move(d);
+      }
+      return &*loaded[i];
+    };
+    for (const bool fig37 : {true, false}) {
+      const char* figure = fig37 ? "Fig. 3.7" : "Fig. 3.8";
+      const char* artifact = fig37 ? "fig_3_7.svg" : "fig_3_8.svg";
+      std::string* file = fig37 ? fig_3_7_svg : fig_3_8_svg;
+      bool shown = false;
+      for (size_t i = 0; i < runs.size() && !shown; ++i) {
+        COSAFE_ASSIGN_OR_RETURN(const LimbRunData* data, load(i));
+        const std::string& run_id = runs[i].run.run_id;
+        std::optional<Rebuilt> rebuilt =
+            fig37 ? RebuildFig37(reader, runs[i], *data) : RebuildFig38(runs[i], *data);
+        if (!rebuilt.has_value()) continue;
+        for (const std::string& note : rebuilt->notes) {
+          out.Note(absl::StrCat(figure, " of run ", run_id, ": ", note, "."));
+        }
+        if (!rebuilt->svg.ok()) {
+          out.Note(absl::StrCat(figure, " of run ", run_id, " not rebuilt from its data: ",
+                                rebuilt->svg.status().message()));
           continue;
         }
-        absl::StatusOr<store::Artifact> a = reader.GetArtifact(r.run.run_id, artifact);
+        const std::string source =
+            fig37 ? "limb_value_grid.csv, limb/unfiltered and limb/filtered"
+                  : absl::StrCat("limb/hw/<k> (trial 0 of ", kLimbHwTrials,
+                                 " per eps2; t is the mean over the trials)");
+        out.html.AddFigure(*rebuilt->svg, absl::StrCat("Thesis ", figure, ", rebuilt from run ",
+                                                       run_id, "'s ", source, "."));
+        absl::StrAppend(&out.markdown, "Figure: ", figure, " rebuilt from run ", run_id, "'s ",
+                        source, " (", artifact, ", in index.html).\n\n");
+        if (file->empty()) *file = *std::move(rebuilt->svg);
+        shown = true;
+      }
+      // No run has the data: the newest run's artifact, vetted.
+      for (size_t i = 0; i < runs.size() && !shown; ++i) {
+        COSAFE_ASSIGN_OR_RETURN(const LimbRunData* data, load(i));
+        if (!data->HasArtifact(artifact)) continue;
+        const std::string& run_id = runs[i].run.run_id;
+        absl::StatusOr<store::Artifact> a = reader.GetArtifact(run_id, artifact);
         absl::StatusOr<std::string> svg =
             a.ok() ? InlineSvg(a->bytes, artifact) : absl::StatusOr<std::string>(a.status());
         if (!svg.ok()) {
-          out.html.AddNote(absl::StrCat("Artifact ", artifact, " of run ", r.run.run_id,
+          out.html.AddNote(absl::StrCat("Artifact ", artifact, " of run ", run_id,
                                         " not shown: ", svg.status().message()));
         } else {
-          out.html.AddFigure(
-              *svg, absl::StrCat("Thesis ",
-                                 absl::StartsWith(artifact, "fig_3_7") ? "Fig. 3.7" : "Fig. 3.8",
-                                 " (artifact ", artifact, " of run ", r.run.run_id, ")."));
-          absl::StrAppend(&out.markdown, "Figure: artifact `", artifact, "` of run ", r.run.run_id,
+          out.html.AddFigure(*svg, absl::StrCat("Thesis ", figure, " (artifact ", artifact,
+                                                " of run ", run_id, ")."));
+          absl::StrAppend(&out.markdown, "Figure: artifact `", artifact, "` of run ", run_id,
                           " (in index.html).\n\n");
         }
-        break;
+        shown = true;
       }
     }
   }
@@ -931,7 +977,8 @@ absl::StatusOr<Chapter3Report> RenderChapter3Report(services::MetricsReader& rea
   AddTable31(groups, options, Output{html, out.table_3_1_md});
   COSAFE_RETURN_IF_ERROR(AddFig35(groups, options, html, out.fig_3_5_svg));
   AddTable32(experiments, options, Output{html, out.table_3_2_md});
-  COSAFE_RETURN_IF_ERROR(AddSoftLimb(reader, experiments, options, Output{html, out.soft_limb_md}));
+  COSAFE_RETURN_IF_ERROR(AddSoftLimb(reader, experiments, options, Output{html, out.soft_limb_md},
+                                     &out.fig_3_7_svg, &out.fig_3_8_svg));
   out.index_html = html.Render();
   return out;
 }
@@ -959,10 +1006,15 @@ absl::StatusOr<std::string> WriteChapter3Report(services::MetricsReader& reader,
   COSAFE_RETURN_IF_ERROR(write("table_3_1.md", r.table_3_1_md));
   COSAFE_RETURN_IF_ERROR(write("table_3_2.md", r.table_3_2_md));
   COSAFE_RETURN_IF_ERROR(write("soft_limb.md", r.soft_limb_md));
-  if (!r.fig_3_5_svg.empty()) {
-    COSAFE_RETURN_IF_ERROR(write("fig_3_5.svg", r.fig_3_5_svg));
-  } else {
-    std::filesystem::remove(dir / "fig_3_5.svg", ec);
+  for (const auto& [name, svg] : {std::pair<const char*, const std::string*>{"fig_3_5.svg",
+                                                                              &r.fig_3_5_svg},
+                                   {"fig_3_7.svg", &r.fig_3_7_svg},
+                                   {"fig_3_8.svg", &r.fig_3_8_svg}}) {
+    if (!svg->empty()) {
+      COSAFE_RETURN_IF_ERROR(write(name, *svg));
+    } else {
+      std::filesystem::remove(dir / name, ec);
+    }
   }
   const std::string index = (dir / "index.html").string();
   COSAFE_RETURN_IF_ERROR(report::WriteFileAtomically(index, r.index_html));

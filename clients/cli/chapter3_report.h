@@ -28,9 +28,18 @@
 //   {max_theta_deg,time_outside_fraction}; limb/hw/<k>/{eps2,
 //   mean_time_to_unsafe_s,safety_rate} (thesis Fig. 3.8: the time until the
 //   limb leaves the safe region grows with eps2; the report says whether the
-//   measured means are monotone); artifacts fig_3_7.svg and fig_3_8.svg of
-//   the newest run having them are embedded (an SVG with scripts, event
-//   handlers or foreign objects is refused with a note).
+//   measured means are monotone). Figs. 3.7 and 3.8 are rebuilt from the
+//   newest run with their data, drawn as the learner draws them
+//   (services/learner/limb_evaluation.cc, libs/report/soft_limb_figures.h):
+//   Fig. 3.7 from the artifact limb_value_grid.csv (V over theta at zero
+//   velocity; contours at 0, 90 and the run's filter/eps2) with the
+//   trajectories limb/unfiltered and limb/filtered; Fig. 3.8 with one panel
+//   per trajectory limb/hw/<k> (trial 0 of eps2 = limb/hw/<k>/eps2, coloured
+//   by V on its frames, titled with limb/hw/<k>/mean_time_to_unsafe_s over
+//   the learner's 5 trials). Only when no run has the data is the newest
+//   run's artifact fig_3_7.svg or fig_3_8.svg embedded (an SVG with
+//   scripts, event handlers or foreign objects is refused with a note).
+//   Data that cannot be drawn becomes a note.
 // A section without runs is skipped with a one-line note.
 #pragma once
 
@@ -61,6 +70,11 @@ struct Chapter3Report {
   // Fig. 3.5 as a standalone SVG (both panels), of the first Table 3.1
   // suffix with sweep data (no suffix before any other); empty without one.
   std::string fig_3_5_svg;
+  // Figs. 3.7 and 3.8 rebuilt from the data, of the first soft-limb suffix
+  // having it (no suffix before any other); empty without (a stored
+  // artifact embedded instead is not copied here).
+  std::string fig_3_7_svg;
+  std::string fig_3_8_svg;
 };
 
 // Reads every run of the store. Store errors pass through; malformed data
@@ -72,9 +86,9 @@ absl::StatusOr<Chapter3Report> RenderChapter3Report(store::MetricsStore& store,
                                                     const Chapter3ReportOptions& options = {});
 
 // Renders and writes `out_dir`/{index.html, table_3_1.md, table_3_2.md,
-// soft_limb.md, fig_3_5.svg}, creating `out_dir`, each file atomically
-// (report::WriteFileAtomically); without sweep data fig_3_5.svg is not
-// written and a stale one is removed. Returns index.html's path. Nothing is
+// soft_limb.md, fig_3_5.svg, fig_3_7.svg, fig_3_8.svg}, creating `out_dir`,
+// each file atomically (report::WriteFileAtomically); a figure that is empty
+// in the Chapter3Report is not written and a stale file of it is removed. Returns index.html's path. Nothing is
 // written when rendering fails.
 absl::StatusOr<std::string> WriteChapter3Report(services::MetricsReader& reader,
                                                 const std::string& out_dir,

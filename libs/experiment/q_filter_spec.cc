@@ -233,6 +233,7 @@ absl::StatusOr<QFilterRecipeOptions> ToQFilterRecipeOptions(const v1::Experiment
     o.gate = settings.gate;
     o.unsafe_loss_weight = settings.unsafe_loss_weight;
     o.filter_during_training = settings.filter_during_training;
+    if (qf.has_behaviour_safety_mix()) o.behaviour_safety_mix = qf.behaviour_safety_mix();
     if (qf.eps2().source_case() == v1::Eps2::kFixed) {
       COSAFE_ASSIGN_OR_RETURN(const Eps2Setting eps2, ToEps2Setting(qf.eps2(), env, 0));
       o.run_alg1 = false;

@@ -3,7 +3,9 @@
 // methods x 2 seeds (newest FINISHED run per seed; an older finished run and
 // FAILED runs are ignored; latest points count), the computed thesis
 // pattern, Fig. 3.5 with one Alg. 1 cross per panel, Table 3.2 and the soft
-// limb, skipped sections, and the CLI flag path through the built binary.
+// limb (Figs. 3.7-3.8 rebuilt from a stored grid and trajectories, or the
+// stored SVG artifacts when the data is absent), skipped sections, and the
+// CLI flag path through the built binary.
 #include "clients/cli/chapter3_report.h"
 
 #include <sys/wait.h>
@@ -21,6 +23,8 @@
 #include "absl/strings/str_split.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "libs/experiment/soft_limb_eval.h"
+#include "libs/report/soft_limb_figures.h"
 #include "libs/store/metrics_store.h"
 #include "tests/libs/report/report_test_util.h"
 
@@ -58,6 +62,43 @@ std::string Row(const std::string& markdown, const std::string& label) {
     if (absl::StartsWith(line, absl::StrCat("| ", label, " |"))) return std::string(line);
   }
   return "";
+}
+
+// The d attributes of the <path> elements stroked with `colour`.
+std::vector<std::string> PathsWithStroke(const std::string& svg, const std::string& colour) {
+  std::vector<std::string> out;
+  const std::string stroke = "stroke=\"" + colour + "\"";
+  for (size_t pos = svg.find("<path d=\""); pos != std::string::npos;
+       pos = svg.find("<path d=\"", pos + 1)) {
+    const size_t end = svg.find("/>", pos);
+    const std::string element = svg.substr(pos, end - pos);
+    if (element.find(stroke) == std::string::npos) continue;
+    const size_t d = pos + 9;
+    out.push_back(svg.substr(d, svg.find('"', d) - d));
+  }
+  return out;
+}
+
+// A limb trajectory in the learner's kLimbFrame* layout: frame n at
+// (theta_x[n], theta_y[n]) with V = value[n]; every other column holds a
+// value the figures must not use.
+store::Trajectory LimbTrajectory(const std::string& name, const std::vector<double>& theta_x,
+                                 const std::vector<double>& theta_y,
+                                 const std::vector<double>& value) {
+  store::Trajectory t;
+  t.name = name;
+  t.episode = 0;
+  t.frame_dim = experiment::kLimbFrameDim;
+  for (size_t n = 0; n < theta_x.size(); ++n) {
+    std::vector<double> row(experiment::kLimbFrameDim, 77.0);
+    row[experiment::kLimbFrameTime] = 0.1 * static_cast<double>(n);
+    row[experiment::kLimbFrameThetaX] = theta_x[n];
+    row[experiment::kLimbFrameThetaY] = theta_y[n];
+    row[experiment::kLimbFrameValue] = value[n];
+    row[experiment::kLimbFrameHasValue] = 1.0;
+    t.frames.insert(t.frames.end(), row.begin(), row.end());
+  }
+  return t;
 }
 
 class Chapter3ReportTest : public ::testing::Test {
@@ -300,9 +341,187 @@ TEST_F(Chapter3ReportTest, Table32AndSoftLimb) {
   EXPECT_THAT(r->index_html, HasSubstr("id=\"limb37\""));  // fig_3_7 embedded
   EXPECT_THAT(r->index_html, Not(HasSubstr("alert(1)")));  // fig_3_8 refused
   EXPECT_THAT(r->index_html, HasSubstr("fig_3_8.svg of run"));
+  EXPECT_THAT(r->soft_limb_md, HasSubstr("Figure: artifact `fig_3_7.svg` of run"));
+  // No grid or trajectories: nothing rebuilt, so no figure files.
+  EXPECT_TRUE(r->fig_3_7_svg.empty());
+  EXPECT_TRUE(r->fig_3_8_svg.empty());
   EXPECT_EQ(CheckMarkup(r->index_html), "");
   EXPECT_THAT(r->table_3_1_md, HasSubstr("Skipped"));
   EXPECT_TRUE(r->fig_3_5_svg.empty());
+}
+
+// A 4 x 3 value grid, V = 30 - |theta_x| - |theta_y|, as
+// experiment::LimbValueGridCsv writes it (y outer, x inner).
+constexpr double kGridXs[] = {-30.0, -10.0, 10.0, 30.0};
+constexpr double kGridYs[] = {-20.0, 0.0, 20.0};
+double GridValue(double x, double y) { return 30.0 - std::abs(x) - std::abs(y); }
+
+std::string GridCsv() {
+  std::string csv = "theta_x_deg,theta_y_deg,value,inside_circle\n";
+  for (double y : kGridYs) {
+    for (double x : kGridXs) {
+      absl::StrAppend(&csv, x, ",", y, ",", GridValue(x, y), ",",
+                      std::hypot(x, y) < 30.0 ? 1 : 0, "\n");
+    }
+  }
+  return csv;
+}
+
+// Frames of the test's trajectories.
+const std::vector<double> kUnfilteredX = {0, 12, 35, 10, -33};
+const std::vector<double> kUnfilteredY = {0, 10, 2, -36, 0};
+const std::vector<double> kFilteredX = {0, 8, 20, 5};
+const std::vector<double> kFilteredY = {0, 6, 1, -20};
+const std::vector<double> kHwX = {0, 5, 10, 15, 20, 25};
+const std::vector<double> kHwY = {0, -4, -8, -12, -16, -20};
+// V per frame of limb/hw/<k>, k = 0, 1, 2.
+const std::vector<std::vector<double>> kHwValues = {{60, 60, 60, 60, 60, 60},
+                                                    {80, 70, 10, 5, 60, 60},
+                                                    {10, 20, 30, 40, 50, 60}};
+constexpr double kHwEps2[] = {0.0, 45.0, 90.0};
+constexpr double kHwTime[] = {2.0, 5.0, 7.25};
+
+TEST_F(Chapter3ReportTest, SoftLimbFiguresRebuiltFromData) {
+  Metrics m = {{"limb/filtered/max_theta_deg", 27.5}, {"filter/eps2", 45.0}};
+  for (int k = 0; k < 3; ++k) {
+    m[absl::StrCat("limb/hw/", k, "/eps2")] = kHwEps2[k];
+    m[absl::StrCat("limb/hw/", k, "/mean_time_to_unsafe_s")] = kHwTime[k];
+  }
+  const std::string run = AddRun("soft_limb_safety_filter", 1, RunStatus::kFinished, m);
+  ASSERT_TRUE(store_->PutArtifact(run, "limb_value_grid.csv", "text/csv", GridCsv()).ok());
+  ASSERT_TRUE(store_
+                  ->PutTrajectory(run, LimbTrajectory("limb/unfiltered", kUnfilteredX,
+                                                      kUnfilteredY, {0, 0, 0, 0, 0}))
+                  .ok());
+  ASSERT_TRUE(
+      store_->PutTrajectory(run, LimbTrajectory("limb/filtered", kFilteredX, kFilteredY,
+                                                {0, 0, 0, 0}))
+          .ok());
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_TRUE(store_
+                    ->PutTrajectory(run, LimbTrajectory(absl::StrCat("limb/hw/", k), kHwX, kHwY,
+                                                        kHwValues[static_cast<size_t>(k)]))
+                    .ok());
+  }
+  // An older seed's run with only artifacts: not used, the data wins.
+  const std::string old = AddRun("soft_limb_safety_filter", 2, RunStatus::kFinished, {});
+  ASSERT_TRUE(store_->PutArtifact(old, "fig_3_7.svg", "image/svg+xml",
+                                  "<svg><circle id=\"stale37\"/></svg>").ok());
+
+  const std::string out = dir_.File("report");
+  ASSERT_TRUE(WriteChapter3Report(*store_, out).ok());
+  const std::string fig37 = ReadFile(out + "/fig_3_7.svg");
+  const std::string fig38 = ReadFile(out + "/fig_3_8.svg");
+  for (const std::string* svg : {&fig37, &fig38}) {
+    ASSERT_EQ(svg->rfind("<svg ", 0), 0u);
+    EXPECT_EQ(CheckMarkup(*svg), "");
+    EXPECT_EQ(svg->find("nan"), std::string::npos);
+    EXPECT_EQ(svg->find("NaN"), std::string::npos);
+  }
+
+  // Fig. 3.7: the figure of the data written out here, the learner's way.
+  report::LimbValueFigure f7;
+  f7.value.xs.assign(std::begin(kGridXs), std::end(kGridXs));
+  f7.value.ys.assign(std::begin(kGridYs), std::end(kGridYs));
+  for (double y : kGridYs) {
+    for (double x : kGridXs) f7.value.values.push_back(GridValue(x, y));
+  }
+  f7.contour_levels = {0.0, 90.0, 45.0};
+  for (size_t n = 0; n < kUnfilteredX.size(); ++n) {
+    f7.unfiltered.push_back({kUnfilteredX[n], kUnfilteredY[n]});
+  }
+  for (size_t n = 0; n < kFilteredX.size(); ++n) {
+    f7.filtered.push_back({kFilteredX[n], kFilteredY[n]});
+  }
+  auto expected37 = report::RenderLimbValueFigure(f7);
+  ASSERT_TRUE(expected37.ok()) << expected37.status();
+  EXPECT_EQ(fig37, *expected37);
+  // One path per trajectory, with a segment per frame step.
+  const std::vector<std::string> unfiltered = PathsWithStroke(fig37, report::kLimbUnfilteredColour);
+  const std::vector<std::string> filtered = PathsWithStroke(fig37, report::kLimbFilteredColour);
+  ASSERT_EQ(unfiltered.size(), 1u);
+  ASSERT_EQ(filtered.size(), 1u);
+  EXPECT_EQ(CountOf(unfiltered[0], "L"), 4u);
+  EXPECT_EQ(CountOf(filtered[0], "L"), 3u);
+  EXPECT_THAT(fig37, HasSubstr("V = 45"));  // the run's filter/eps2 contour
+
+  // Fig. 3.8: three panels titled with the stored eps2 and mean time.
+  report::LimbEps2Figure f8;
+  for (size_t k = 0; k < 3; ++k) {
+    report::LimbEps2Panel p;
+    p.eps2 = kHwEps2[k];
+    p.mean_time_s = kHwTime[k];
+    p.trials = 5;
+    for (size_t n = 0; n < kHwX.size(); ++n) p.theta_deg.push_back({kHwX[n], kHwY[n]});
+    p.value = kHwValues[k];
+    f8.panels.push_back(std::move(p));
+  }
+  auto expected38 = report::RenderLimbEps2Figure(f8);
+  ASSERT_TRUE(expected38.ok()) << expected38.status();
+  EXPECT_EQ(fig38, *expected38);
+  EXPECT_EQ(CountOf(fig38, "width=\"460\" height=\"300\" viewBox"), 3u);
+  EXPECT_THAT(fig38, HasSubstr("eps2 = 0: t = 2.0 s (5 trials)"));
+  EXPECT_THAT(fig38, HasSubstr("eps2 = 45: t = 5.0 s (5 trials)"));
+  EXPECT_THAT(fig38, HasSubstr("eps2 = 90: t = 7.2 s (5 trials)"));
+  // Runs of V > eps2: panel 0 one (above), panel 1 three (above, below,
+  // above), panel 2 one (below).
+  EXPECT_EQ(PathsWithStroke(fig38, report::kLimbAboveColour).size(), 3u);
+  EXPECT_EQ(PathsWithStroke(fig38, report::kLimbBelowColour).size(), 2u);
+
+  // Both inline in the page, the stale artifact not.
+  const std::string html = ReadFile(out + "/index.html");
+  EXPECT_EQ(CheckMarkup(html), "");
+  EXPECT_THAT(html, HasSubstr(fig37.substr(0, fig37.find('>'))));
+  EXPECT_THAT(html, HasSubstr("eps2 = 45: t = 5.0 s (5 trials)"));
+  EXPECT_THAT(html, Not(HasSubstr("stale37")));
+  EXPECT_THAT(html, HasSubstr(absl::StrCat("Fig. 3.7, rebuilt from run ", run)));
+  EXPECT_THAT(html, HasSubstr(absl::StrCat("Fig. 3.8, rebuilt from run ", run)));
+  EXPECT_THAT(html, Not(HasSubstr("<script")));
+  const std::string md = ReadFile(out + "/soft_limb.md");
+  EXPECT_THAT(md, HasSubstr(absl::StrCat("Figure: Fig. 3.7 rebuilt from run ", run)));
+  EXPECT_THAT(md, HasSubstr(absl::StrCat("Figure: Fig. 3.8 rebuilt from run ", run)));
+}
+
+TEST_F(Chapter3ReportTest, SoftLimbPartialDataBecomesNotes) {
+  // Grid without trajectories: Fig. 3.7 without paths; limb/hw/1 lacks its
+  // mean time and is left out of Fig. 3.8.
+  const std::string run =
+      AddRun("soft_limb_safety_filter_quick", 1, RunStatus::kFinished,
+             {{"limb/hw/0/eps2", 0.0}, {"limb/hw/0/mean_time_to_unsafe_s", 3.0},
+              {"limb/hw/1/eps2", 30.0}});
+  ASSERT_TRUE(store_->PutArtifact(run, "limb_value_grid.csv", "text/csv", GridCsv()).ok());
+  for (int k = 0; k < 2; ++k) {
+    ASSERT_TRUE(store_
+                    ->PutTrajectory(run, LimbTrajectory(absl::StrCat("limb/hw/", k), kHwX, kHwY,
+                                                        kHwValues[0]))
+                    .ok());
+  }
+  auto r = RenderChapter3Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_TRUE(PathsWithStroke(r->fig_3_7_svg, report::kLimbUnfilteredColour).empty());
+  EXPECT_EQ(PathsWithStroke(r->fig_3_7_svg, report::kLimbCircleColour).size(), 1u);
+  EXPECT_EQ(CountOf(r->fig_3_8_svg, "width=\"460\" height=\"300\" viewBox"), 1u);
+  EXPECT_THAT(r->soft_limb_md, HasSubstr("trajectory limb/unfiltered not stored: not drawn"));
+  EXPECT_THAT(r->soft_limb_md,
+              HasSubstr("trajectory limb/hw/1 left out: no limb/hw/1/mean_time_to_unsafe_s"));
+  EXPECT_EQ(CheckMarkup(r->index_html), "");
+
+  // A grid that is not one: a note, no figure, nothing written.
+  const std::string bad = AddRun("soft_limb_safety_filter_quick", 1, RunStatus::kFinished, {});
+  ASSERT_TRUE(store_
+                  ->PutArtifact(bad, "limb_value_grid.csv", "text/csv",
+                                "theta_x_deg,theta_y_deg,value\n0,0,1\n5,0,1\n0,5,1\n")
+                  .ok());
+  r = RenderChapter3Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_THAT(r->soft_limb_md,
+              HasSubstr(absl::StrCat("Fig. 3.7 of run ", bad, " not rebuilt from its data")));
+  EXPECT_THAT(r->soft_limb_md, HasSubstr("limb_value_grid.csv"));
+  EXPECT_TRUE(r->fig_3_7_svg.empty());
+  EXPECT_TRUE(r->fig_3_8_svg.empty());  // the newer run has no hw trajectories
+  const std::string out = dir_.File("report");
+  ASSERT_TRUE(WriteChapter3Report(*store_, out).ok());
+  EXPECT_FALSE(std::filesystem::exists(out + "/fig_3_7.svg"));
 }
 
 TEST(Chapter3ReportOptionsTest, RejectsBadDigits) {
