@@ -17,7 +17,7 @@ algorithm:
     task: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [64, 64]}
     recovery: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [128, 128]}
     eps_risk: 0.3
-    gamma_risk: 0.8
+    gamma_risk: 0.95   # a violation 20 steps ahead still counts 0.36 > eps_risk: time to turn away (0.8 switched too late, docs/RESULTS.md)
 safety:
   mode: none
 budget:
