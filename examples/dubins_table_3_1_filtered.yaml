@@ -44,6 +44,8 @@ safety:
       batch_size: 256
       gradient_steps: 2   # one update per two transitions (4 was slower and no better, docs/RESULTS.md)
       net_arch: [128, 128]
+      auto_entropy: false # a near-hard Q_safe: SAC's soft Q subtracts alpha log pi per step, which
+      initial_alpha: 0.02 # pushed V_safe below 0 on the whole Dubins arena (docs/RESULTS.md)
     gamma: 0.99
     gate: true
     unsafe_loss_weight: 1.0

@@ -19,7 +19,8 @@ safety:
   mode: q_filter
   q_filter:
     agent: sac
-    sac: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [128, 128]}
+    sac: {learning_starts: 1000, batch_size: 256, gradient_steps: 2, net_arch: [128, 128],
+          auto_entropy: false, initial_alpha: 0.02}   # as dubins_table_3_1_filtered.yaml
     gamma: 0.99
     gate: true
     unsafe_loss_weight: 1.0
