@@ -2,10 +2,15 @@
 // pipeline, so deterministic for a seed): examples/dubins_table_3_1_filtered
 // .yaml's options for one seed. Prints what Table 3.1's Filtered row is made
 // of (pi_safe's and pi_filter's safety, Alg. 1's eps2, the interventions)
-// and asserts the recipe's plumbing end to end on the real budget: the eq.
-// 3.6 states were fed, Alg. 1 ran (or reported that there is no learned safe
-// set), the filtered policy is at least as safe as the unfiltered task
-// policy, and the sweep covers the file's thresholds.
+// and asserts the qualitative result on the real budget: Alg. 1
+// found a learned safe set, pi_filter's safety rate is >= 0.99 and above the
+// unfiltered task policy's (which crashes into the keep-out disc), and the
+// sweep covers the file's thresholds. Seed 1 is one of the seeds whose
+// safety agent learns the circling manoeuvre (measured in process: pi_safe
+// and pi_filter 1.00, eps2 = -0.87); over the ten seeds of the pipeline the
+// Filtered row is 0.400 +- 0.516 (docs/RESULTS.md), so this test is a
+// regression test of the recipe that can produce the result, not a claim
+// that every seed does. Deterministic: one thread, no pipeline.
 #include <cstdio>
 #include <string>
 
@@ -37,8 +42,10 @@ TEST(QFilterDubinsSlowTest, FilteredRowOfTableThreeOneInProcess) {
                r->task.mean_return, r->eps2, r->alg1_no_safe_set ? " (no learned safe set)" : "",
                r->total_seconds);
   EXPECT_GT(r->unsafe_states_fed, 0);
-  EXPECT_TRUE(r->alg1_no_safe_set || r->alg1.trials.size() == 20u);
-  EXPECT_GE(r->filtered.safety_rate, r->task.safety_rate);
+  EXPECT_FALSE(r->alg1_no_safe_set) << r->alg1_message;
+  EXPECT_EQ(r->alg1.trials.size(), 20u);
+  EXPECT_GE(r->filtered.safety_rate, 0.99);
+  EXPECT_GT(r->filtered.safety_rate, r->task.safety_rate);
   EXPECT_EQ(r->sweep.size(), static_cast<size_t>(loaded->spec.sweep().eps2_size()));
 }
 
