@@ -44,9 +44,9 @@
 
 namespace cosafe::experiment {
 
-// A task policy for one observation: writes the action (env action space;
-// a Discrete action is a 1-vector holding the index) into *action.
-using ActionFn = std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)>;
+// ActionFn (q_filter_recipe.h): a task policy for one observation, writing
+// the action (env action space; a Discrete action is a 1-vector holding the
+// index) into *action.
 
 // The policy of `algorithm` (borrowed; must outlive the function): Act on a
 // 1-column matrix (buffers preallocated and reused, so steady-state calls

@@ -36,14 +36,6 @@ constexpr uint64_t kSafetySeedStream = 12;
 constexpr uint64_t kBehaviourStream = 13;
 constexpr uint64_t kAlg1Stream = 14;
 
-sim::EnvFactory DiFactory(const sim::DoubleIntegrator1DOptions& options) {
-  return [options]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-    auto env = sim::DoubleIntegrator1D::Create(options);
-    if (!env.ok()) return env.status();
-    return std::unique_ptr<sim::Env>(std::move(*env));
-  };
-}
-
 absl::Status Prefix(absl::string_view prefix, const absl::Status& s) {
   if (s.ok()) return s;
   return absl::Status(s.code(), absl::StrCat(prefix, ".", s.message()));
@@ -173,11 +165,10 @@ ValueGrid MakeGrid(SacSafetyCritic& critic, const sim::DoubleIntegrator1DOptions
 }
 
 // One policy evaluated from fixed start states on a fresh env.
-using PolicyFn = std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)>;
 
 absl::StatusOr<PolicyEval> EvaluatePolicy(absl::string_view name, sim::Env& env, int max_steps,
                                           const std::vector<Eigen::VectorXd>& starts,
-                                          const PolicyFn& policy) {
+                                          const ActionFn& policy) {
   PolicyEval e;
   e.policy = std::string(name);
   e.episodes = static_cast<int>(starts.size());
@@ -455,24 +446,14 @@ int RecipeHorizon(const QFilterRecipeOptions& options) { return HorizonOf(option
 
 sim::EnvFactory RecipeEnvFactory(const QFilterRecipeOptions& o) {
   switch (o.env_kind) {
-    case RecipeEnvKind::kDubinsCar: {
-      const sim::DubinsCarOptions car = o.dubins;
-      return [car]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::DubinsCar> e, sim::DubinsCar::Create(car));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      };
-    }
-    case RecipeEnvKind::kSoftLimb: {
-      const sim::SoftLimbOptions limb = o.soft_limb;
-      return [limb]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<sim::SoftLimb> e, sim::SoftLimb::Create(limb));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      };
-    }
+    case RecipeEnvKind::kDubinsCar:
+      return sim::EnvFactoryFor<sim::DubinsCar>(o.dubins);
+    case RecipeEnvKind::kSoftLimb:
+      return sim::EnvFactoryFor<sim::SoftLimb>(o.soft_limb);
     case RecipeEnvKind::kDoubleIntegrator:
       break;
   }
-  return DiFactory(o.env);
+  return sim::EnvFactoryFor<sim::DoubleIntegrator1D>(o.env);
 }
 
 absl::StatusOr<std::unique_ptr<sim::Env>> MakeRecipeEnv(const QFilterRecipeOptions& options) {
@@ -543,7 +524,11 @@ double EnvStateCritic::V(const Eigen::VectorXd& s) { return critic_->V(Obs(s)); 
 void EnvStateCritic::GradV(const Eigen::VectorXd& s, Eigen::VectorXd* g) {
   g->resize(s.size());
   probe_ = s;
-  const double centre = V(s);
+  double centre = std::nan("");  // V(s), only for one-sided differences
+  const auto centre_value = [&] {
+    if (std::isnan(centre)) centre = V(s);
+    return centre;
+  };
   for (int i = 0; i < s.size(); ++i) {
     probe_[i] = s[i] + h_;
     const double up = V(probe_);
@@ -554,9 +539,9 @@ void EnvStateCritic::GradV(const Eigen::VectorXd& s, Eigen::VectorXd* g) {
     if (std::isfinite(up) && std::isfinite(down)) {
       (*g)[i] = (up - down) / (2.0 * h_);
     } else if (std::isfinite(up)) {
-      (*g)[i] = (up - centre) / h_;
+      (*g)[i] = (up - centre_value()) / h_;
     } else if (std::isfinite(down)) {
-      (*g)[i] = (centre - down) / h_;
+      (*g)[i] = (centre_value() - down) / h_;
     } else {
       (*g)[i] = 0.0;
     }
@@ -755,33 +740,15 @@ absl::StatusOr<std::unique_ptr<QFilterCoTrainer>> QFilterCoTrainer::Create(
   COSAFE_ASSIGN_OR_RETURN(t->critic_, MakeAgentCritic(t->safety_.get()));
   t->obs_dim_ = t->safety_->observation_space().dim();
   const sim::Space& act_space = t->safety_->action_space();
-  t->act_dim_ = act_space.is_discrete() ? 1 : act_space.dim();
+  t->act_dim_ = act_space.dim();
+  t->discrete_ = act_space.is_discrete();
+  if (!t->discrete_) t->scaler_ = rl::BoxScaler(act_space);
   const size_t n = static_cast<size_t>(options.num_envs);
   t->t_step_.assign(n, 0);
   t->all_open_.assign(n, 1);
   t->r_safe_.resize(options.num_envs);
   return t;
 }
-
-namespace {
-
-// Eq. 3.6's buffer of the safety agent (SAC or DQN).
-absl::Status AddUnsafeState(rl::OffPolicyAlgorithm& agent, const Eigen::VectorXd& state) {
-  if (auto* sac = dynamic_cast<rl::Sac*>(&agent)) return sac->AddUnsafeStates(state);
-  if (auto* dqn = dynamic_cast<rl::Dqn*>(&agent)) return dqn->AddUnsafeStates(state);
-  return absl::InvalidArgumentError("eq. 3.6: the safety agent must be SAC or DQN");
-}
-
-// The stored form of env actions: scaled to [-1, 1] (box) or the index.
-void ToStored(const sim::Space& space, const Eigen::MatrixXd& env_actions, Eigen::MatrixXd* out) {
-  if (space.is_discrete()) {
-    *out = env_actions;
-    return;
-  }
-  rl::BoxScaler(space).ToScaled(env_actions, out);
-}
-
-}  // namespace
 
 absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
                                               const Eigen::MatrixXd& env_actions,
@@ -807,7 +774,12 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
     return absl::InvalidArgumentError(
         "QFilterCoTrainer::ObserveVecStep: non-finite observation or action");
   }
-  ToStored(safety_->action_space(), env_actions, &stored_);
+  // The stored form: scaled to [-1, 1] (box) or the index (discrete).
+  if (discrete_) {
+    stored_ = env_actions;
+  } else {
+    scaler_.ToScaled(env_actions, &stored_);
+  }
   const bool risk = options_.reward_kind == SafetyRewardKind::kRisk;
   for (int i = 0; i < n; ++i) {
     const size_t si = static_cast<size_t>(i);
@@ -834,8 +806,8 @@ absl::Status QFilterCoTrainer::ObserveVecStep(const Eigen::MatrixXd& obs_before,
     const bool ended = res.terminated[si] != 0 || res.truncated[si] != 0;
     // Eq. 3.6: the state that entered X_unsafe (the gated transition's x').
     if (feed_unsafe && res.infos[si].unsafe && g[si] != 0) {
-      COSAFE_RETURN_IF_ERROR(AddUnsafeState(
-          *safety_, ended ? res.final_observations.col(i) : res.observations.col(i)));
+      COSAFE_RETURN_IF_ERROR(safety_->AddUnsafeStates(ended ? res.final_observations.col(i)
+                                                            : res.observations.col(i)));
       ++unsafe_states_fed_;
     }
     t_step_[si] = ended ? 0 : t_step_[si] + 1;
@@ -1202,15 +1174,15 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
     }
   }
   Eigen::MatrixXd obs_m, act_m;
-  const PolicyFn task_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
+  const ActionFn task_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
     obs_m = obs;
     COSAFE_RETURN_IF_ERROR(task.Act(obs_m, /*deterministic=*/true, &act_m));
     *a = act_m.col(0);
     return absl::OkStatus();
   };
   Eigen::VectorXd u_task;
-  const auto filtered_by = [&](const PolicyFn& base, safety::QSafetyFilter& f) {
-    return PolicyFn([&base, &f, &u_task, &act_space](const Eigen::VectorXd& obs,
+  const auto filtered_by = [&](const ActionFn& base, safety::QSafetyFilter& f) {
+    return ActionFn([&base, &f, &u_task, &act_space](const Eigen::VectorXd& obs,
                                                      Eigen::VectorXd* a) -> absl::Status {
       COSAFE_RETURN_IF_ERROR(base(obs, &u_task));
       f.Filter(obs, u_task, a);
@@ -1218,7 +1190,7 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
       return absl::OkStatus();
     });
   };
-  const auto evaluate_filtered = [&](absl::string_view name, const PolicyFn& base,
+  const auto evaluate_filtered = [&](absl::string_view name, const ActionFn& base,
                                      double eps2) -> absl::StatusOr<PolicyEval> {
     safety::QSafetyFilter f(critic.get(), eps2);
     COSAFE_ASSIGN_OR_RETURN(PolicyEval e, EvaluatePolicy(name, *eval_env, max_steps,
@@ -1229,13 +1201,13 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
     e.nonfinite_replaced = f.nonfinite_replacements();
     return e;
   };
-  const PolicyFn safe_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
+  const ActionFn safe_policy = [&](const Eigen::VectorXd& obs, Eigen::VectorXd* a) -> absl::Status {
     critic->SafeAction(obs, a);
     return absl::OkStatus();
   };
   // Any task policy: uniform random actions (the same stream for both runs).
   core::RandomStream random_rng;
-  const PolicyFn random_policy = [&](const Eigen::VectorXd& obs,
+  const ActionFn random_policy = [&](const Eigen::VectorXd& obs,
                                      Eigen::VectorXd* a) -> absl::Status {
     (void)obs;
     a->resize(act_space.dim());
@@ -1283,7 +1255,7 @@ absl::Status FinishQFilterRecipe(const QFilterRecipeOptions& options, QFilterRec
     if (!w.act) return absl::InvalidArgumentError(absl::StrCat("wrapped policy '", w.name, "' has no act"));
     QFilterRecipeResult::Wrapped row;
     row.name = w.name;
-    const PolicyFn act = w.act;
+    const ActionFn act = w.act;
     random_rng.Seed(core::DeriveSeed(options.eval_seed, 2));
     COSAFE_ASSIGN_OR_RETURN(row.unfiltered, EvaluatePolicy(w.name, *eval_env, max_steps,
                                                            result.eval_start_states, act));

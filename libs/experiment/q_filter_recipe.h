@@ -471,6 +471,8 @@ class QFilterCoTrainer {
   double d_max_ = 0.0;
   int obs_dim_ = 0;
   int act_dim_ = 0;
+  bool discrete_ = false;  // discrete actions are stored as the index
+  rl::BoxScaler scaler_;   // box actions are stored scaled to [-1, 1]
   std::unique_ptr<rl::OffPolicyAlgorithm> task_;
   std::unique_ptr<rl::OffPolicyAlgorithm> safety_;
   std::unique_ptr<safety::SafetyCritic> critic_;
@@ -500,10 +502,14 @@ absl::StatusOr<std::unique_ptr<rl::OffPolicyAlgorithm>> MakeRecipeAgent(
 absl::StatusOr<std::unique_ptr<safety::SafetyCritic>> MakeAgentCritic(
     const rl::OffPolicyAlgorithm* agent);
 
-// A task policy for the evaluation of Table 3.2: acts on one observation.
+// A policy acting on one observation (env action space); policy_eval.h
+// makes them from algorithms and for uniform random actions.
+using ActionFn = std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)>;
+
+// A task policy for the evaluation of Table 3.2.
 struct WrappedPolicy {
   std::string name;  // e.g. "ppo"
-  std::function<absl::Status(const Eigen::VectorXd& obs, Eigen::VectorXd* action)> act;
+  ActionFn act;
 };
 
 // Alg. 1 (thesis §3.5.2, step 2 of the file comment) on the double

@@ -272,31 +272,19 @@ absl::StatusOr<sim::EnvFactory> MakeEnvFactory(const v1::Environment& env,
   switch (env.kind_case()) {
     case v1::Environment::kDoubleIntegrator: {
       COSAFE_ASSIGN_OR_RETURN(auto o, ToDoubleIntegratorOptions(env.double_integrator()));
-      return sim::EnvFactory([o]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(auto e, sim::DoubleIntegrator1D::Create(o));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      });
+      return sim::EnvFactoryFor<sim::DoubleIntegrator1D>(o);
     }
     case v1::Environment::kDubinsCar: {
       COSAFE_ASSIGN_OR_RETURN(auto o, ToDubinsCarOptions(env.dubins_car()));
-      return sim::EnvFactory([o]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(auto e, sim::DubinsCar::Create(o));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      });
+      return sim::EnvFactoryFor<sim::DubinsCar>(o);
     }
     case v1::Environment::kSoftLimb: {
       COSAFE_ASSIGN_OR_RETURN(auto o, ToSoftLimbOptions(env.soft_limb()));
-      return sim::EnvFactory([o]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(auto e, sim::SoftLimb::Create(o));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      });
+      return sim::EnvFactoryFor<sim::SoftLimb>(o);
     }
     case v1::Environment::kMultiAgent: {
       COSAFE_ASSIGN_OR_RETURN(auto o, ToMultiAgentOptions(env.multi_agent(), stage));
-      return sim::EnvFactory([o]() -> absl::StatusOr<std::unique_ptr<sim::Env>> {
-        COSAFE_ASSIGN_OR_RETURN(auto e, sim::MultiAgentWorld::Create(o));
-        return std::unique_ptr<sim::Env>(std::move(e));
-      });
+      return sim::EnvFactoryFor<sim::MultiAgentWorld>(o);
     }
     case v1::Environment::KIND_NOT_SET:
       break;

@@ -32,6 +32,7 @@
 
 #include "Eigen/Core"
 #include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
 #include "libs/core/random.h"
 #include "libs/nn/checkpoint.h"
 #include "libs/nn/mlp.h"
@@ -114,6 +115,14 @@ class OffPolicyAlgorithm : public Algorithm {
                               int64_t total_steps);
   // One gradient step on a given batch (already normalised if enabled).
   virtual absl::Status Update(const ReplayBatch& batch) = 0;
+  // Eq. 3.6: stores states of X_unsafe (raw observations, obs_dim x N) for
+  // the supervised unsafe-state loss of the safety agents that have one
+  // (Sac, Dqn). FailedPrecondition here and wherever the loss is off.
+  virtual absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) {
+    (void)states;
+    return absl::FailedPreconditionError(
+        absl::StrCat(name(), ": no eq. 3.6 unsafe-state loss in this algorithm"));
+  }
   // The per-vector-step schedule hook alone (DQN's target sync and epsilon;
   // a no-op for the actor-critics), for callers that store transitions and
   // call TrainOnce themselves (experiment::QFilterCoTrainer): `steps` env

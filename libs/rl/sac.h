@@ -120,7 +120,7 @@ class Sac : public OffPolicyAlgorithm {
   // column) in the unsafe-state buffer (circular, unsafe_buffer_size).
   // FailedPrecondition when unsafe_loss_weight == 0; InvalidArgument on a
   // row mismatch or a non-finite value (nothing stored). Allocation-free.
-  absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states);
+  absl::Status AddUnsafeStates(const Eigen::Ref<const Eigen::MatrixXd>& states) override;
   // Unsafe states currently stored (<= unsafe_buffer_size).
   int64_t unsafe_states_stored() const { return unsafe_states_.size(); }
   // L_unsafe (with its weight) and mean V over the unsafe batch of the

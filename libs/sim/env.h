@@ -19,6 +19,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 
 #include "Eigen/Core"
 #include "absl/status/status.h"
@@ -78,5 +79,16 @@ class Env {
 
 // Creates a fresh environment; VecEnv uses one to build its instances.
 using EnvFactory = std::function<absl::StatusOr<std::unique_ptr<Env>>()>;
+
+// The factory of environment type E with fixed options (E::Create(options)
+// returning StatusOr<unique_ptr<E>>).
+template <typename E, typename Options>
+EnvFactory EnvFactoryFor(Options options) {
+  return [options]() -> absl::StatusOr<std::unique_ptr<Env>> {
+    absl::StatusOr<std::unique_ptr<E>> env = E::Create(options);
+    if (!env.ok()) return env.status();
+    return std::unique_ptr<Env>(std::move(*env));
+  };
+}
 
 }  // namespace cosafe::sim
