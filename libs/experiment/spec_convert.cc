@@ -186,6 +186,8 @@ sim::MultiAgentWorldOptions FillMultiAgent(const v1::MultiAgentEnv& e,
   COSAFE_COPY_(e, o, dt);
   COSAFE_COPY_(e, o, max_steps);
   COSAFE_COPY_(e, o, a_max);
+  COSAFE_COPY_(e, o, a_max_min);
+  COSAFE_COPY_(e, o, a_max_max);
   COSAFE_COPY_(e, o, k_p);
   COSAFE_COPY_(e, o, k_d);
   COSAFE_COPY_(e, o, goal_radius);
@@ -210,7 +212,15 @@ sim::MultiAgentWorldOptions FillMultiAgent(const v1::MultiAgentEnv& e,
   } else if (e.episode_end() == v1::EPISODE_END_ALL_AGENTS_REACHED) {
     o.episode_end = sim::EpisodeEnd::kAllAgentsReached;
   }
-  o.alpha_source = sim::AlphaSource::kKnown;  // estimated: see ToMultiAgentOptions
+  if (e.alpha_source() == v1::ALPHA_SOURCE_ESTIMATED) {
+    // The world's estimator defaults (forgetting < 1), then the set fields.
+    o.alpha_source = sim::AlphaSource::kEstimated;
+    COSAFE_COPY_(e.alpha_estimator(), o.alpha_estimator, ridge);
+    COSAFE_COPY_(e.alpha_estimator(), o.alpha_estimator, prior_alpha);
+    COSAFE_COPY_(e.alpha_estimator(), o.alpha_estimator, forgetting);
+  } else {
+    o.alpha_source = sim::AlphaSource::kKnown;
+  }
   COSAFE_COPY_(e, o, slack_weight);
   COSAFE_COPY_(e, o, neighbour_responsibility);
   if (stage != nullptr) {
@@ -250,11 +260,6 @@ absl::StatusOr<sim::SoftLimbOptions> ToSoftLimbOptions(const v1::SoftLimbEnv& en
 
 absl::StatusOr<sim::MultiAgentWorldOptions> ToMultiAgentOptions(const v1::MultiAgentEnv& env,
                                                                 const v1::CurriculumStage* stage) {
-  if (env.alpha_source() == v1::ALPHA_SOURCE_ESTIMATED) {
-    return absl::UnimplementedError(
-        "environment.multi_agent.alpha_source: 'estimated' is not supported by libs/sim yet "
-        "(sim::AlphaSource has only kKnown)");
-  }
   sim::MultiAgentWorldOptions o = internal::FillMultiAgent(env, stage);
   COSAFE_RETURN_IF_ERROR(
       Prefixed("environment.multi_agent", sim::MultiAgentWorld::Create(o).status()));

@@ -51,7 +51,8 @@ absl::StatusOr<sim::DoubleIntegrator1DOptions> ToDoubleIntegratorOptions(
 absl::StatusOr<sim::DubinsCarOptions> ToDubinsCarOptions(const v1::DubinsCarEnv& env);
 absl::StatusOr<sim::SoftLimbOptions> ToSoftLimbOptions(const v1::SoftLimbEnv& env);
 // `stage` (optional) overrides lambda_progress / use_safety_rewards.
-// Unimplemented for alpha_source estimated (libs/sim has no such source yet).
+// alpha_source estimated: sim::AlphaSource::kEstimated with the world's
+// estimator defaults under the set alpha_estimator fields.
 absl::StatusOr<sim::MultiAgentWorldOptions> ToMultiAgentOptions(
     const v1::MultiAgentEnv& env, const v1::CurriculumStage* stage = nullptr);
 

@@ -31,6 +31,18 @@ absl::Status RequireIntInRange(absl::string_view field, int value, int lo, int h
 
 int DefaultNumObserved(int num_agents) { return num_agents <= 4 ? num_agents - 1 : 3; }
 
+// A bound of the a_max_i range: 0 stands for a_max.
+double ResolveAMax(double bound, double a_max) { return bound > 0.0 ? bound : a_max; }
+
+// a_max_min / a_max_max: >= 0 (0 = a_max) and, resolved, <= a_max.
+absl::Status RequireAMaxBound(absl::string_view field, double bound, double a_max) {
+  COSAFE_RETURN_IF_ERROR(core::RequireNonNegative(field, bound));
+  if (bound <= a_max) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(
+      field, " (", bound, ") must be <= a_max (", a_max,
+      "), the ego's action bound and the largest per-agent a_max; 0 = a_max"));
+}
+
 double Clip01(double x) { return std::clamp(x, 0.0, 1.0); }
 
 double Cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
@@ -91,6 +103,10 @@ absl::StatusOr<std::unique_ptr<MultiAgentWorld>> MultiAgentWorld::CreateImpl(
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("dt", o.dt));
   COSAFE_RETURN_IF_ERROR(RequireIntInRange("max_steps", o.max_steps, 1, 1 << 30));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("a_max", o.a_max));
+  COSAFE_RETURN_IF_ERROR(RequireAMaxBound("a_max_min", o.a_max_min, o.a_max));
+  COSAFE_RETURN_IF_ERROR(RequireAMaxBound("a_max_max", o.a_max_max, o.a_max));
+  COSAFE_RETURN_IF_ERROR(RequireOrdered("a_max_min", ResolveAMax(o.a_max_min, o.a_max),
+                                        "a_max_max", ResolveAMax(o.a_max_max, o.a_max)));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("k_p", o.k_p));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("k_d", o.k_d));
   COSAFE_RETURN_IF_ERROR(core::RequirePositive("goal_radius", o.goal_radius));
@@ -132,25 +148,30 @@ absl::StatusOr<std::unique_ptr<MultiAgentWorld>> MultiAgentWorld::CreateImpl(
   }
   switch (o.alpha_source) {
     case AlphaSource::kKnown:
+    case AlphaSource::kEstimated:
       break;
     default:
       return absl::InvalidArgumentError("alpha_source is not a known AlphaSource");
   }
-  safety::CbfQpFilterOptions filter_options;
-  filter_options.dt = o.dt;
-  filter_options.a_box = o.a_max;
-  filter_options.slack_weight = o.slack_weight;
-  filter_options.max_neighbours = std::max(1, o.num_agents - 1);
-  filter_options.responsibility = o.neighbour_responsibility;
-  absl::StatusOr<safety::CbfQpFilter> filter = safety::CbfQpFilter::Create(filter_options);
-  if (!filter.ok()) return core::Annotate(filter.status(), "creating the CBF-QP filter");
-  return std::unique_ptr<MultiAgentWorld>(
-      new MultiAgentWorld(o, num_observed, std::move(filter).value()));
+  if (absl::Status s = safety::ValidateDecayRateEstimatorOptions(o.alpha_estimator); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("alpha_estimator.", s.message()));
+  }
+  switch (o.alpha_fit) {
+    case AlphaFit::kAbsolute:
+    case AlphaFit::kRelative:
+      break;
+    default:
+      return absl::InvalidArgumentError("alpha_fit is not a known AlphaFit");
+  }
+  COSAFE_RETURN_IF_ERROR(core::RequirePositive("alpha_fit_min_abs_h", o.alpha_fit_min_abs_h));
+  return std::unique_ptr<MultiAgentWorld>(new MultiAgentWorld(o, num_observed));
 }
 
-MultiAgentWorld::MultiAgentWorld(const MultiAgentWorldOptions& options, int num_observed,
-                                 safety::CbfQpFilter filter)
-    : options_(options), num_observed_(num_observed), filter_(std::move(filter)) {
+MultiAgentWorld::MultiAgentWorld(const MultiAgentWorldOptions& options, int num_observed)
+    : options_(options),
+      num_observed_(num_observed),
+      a_max_min_(ResolveAMax(options.a_max_min, options.a_max)),
+      a_max_max_(ResolveAMax(options.a_max_max, options.a_max)) {
   const int n = options_.num_agents;
   const auto un = Index(n);
   const auto neighbours = Index(n - 1);
@@ -166,6 +187,8 @@ MultiAgentWorld::MultiAgentWorld(const MultiAgentWorldOptions& options, int num_
   // A neighbour's rows: the ego's first (others_ keeps agent order).
   shares_.assign(neighbours, options_.neighbour_responsibility);
   if (!options_.filter_ego && n > 1) shares_[0] = 1.0;
+  ego_shares_.assign(neighbours, options_.neighbour_responsibility);
+  rows_.reserve(neighbours);
   models_.resize(un);
   applied_.assign(un, Eigen::Vector2d::Zero());
   goal_step_.assign(un, -1);
@@ -173,6 +196,12 @@ MultiAgentWorld::MultiAgentWorld(const MultiAgentWorldOptions& options, int num_
   for (auto& trajectory : trajectories_) trajectory.reserve(Index(options_.max_steps + 1));
   h_ego_now_.assign(neighbours, 0.0);
   h_neighbour_now_.assign(neighbours, 0.0);
+  // The options were validated by CreateImpl.
+  const safety::DecayRateEstimator estimator =
+      safety::DecayRateEstimator::Create(options_.alpha_estimator).value();
+  alpha_estimators_.assign(neighbours, estimator);
+  observed_alpha_.assign(neighbours, 0.0);
+  h_previous_.assign(neighbours, 0.0);
   pair_colliding_.assign(un * un, 0);
   nearest_.resize(neighbours);
   diagnostics_.h_ego.assign(neighbours, 0.0);
@@ -197,10 +226,13 @@ void MultiAgentWorld::SampleScenarioInto(uint64_t seed, Scenario* scenario) cons
   const int n = options_.num_agents;
   const double field = options_.field_size;
   core::RandomStream rng(seed);
+  // A separate stream: the a_max range does not shift the other draws.
+  core::RandomStream a_max_rng = core::RandomStream::ForStream(seed, kAMaxStream);
   scenario->agents.resize(Index(n));
   for (AgentSpec& spec : scenario->agents) {
     spec.d_s = rng.Uniform(options_.d_s_min, options_.d_s_max);
     spec.alpha = rng.Uniform(options_.alpha_min, options_.alpha_max);
+    spec.a_max = a_max_rng.Uniform(a_max_min_, a_max_max_);  // exactly a_max_min_ if equal
     spec.velocity.setZero();
   }
   auto fits = [&](int i) {
@@ -255,7 +287,7 @@ absl::Status MultiAgentWorld::ValidateScenario(const Scenario& scenario) const {
                     in_field(spec.goal.x()) && in_field(spec.goal.y()) &&
                     std::isfinite(spec.velocity.x()) && std::isfinite(spec.velocity.y()) &&
                     std::isfinite(spec.d_s) && spec.d_s > 0.0 && spec.alpha >= 0.0 &&
-                    spec.alpha <= 1.0;
+                    spec.alpha <= 1.0 && spec.a_max > 0.0 && spec.a_max <= options_.a_max;
     if (ok) continue;  // the common case builds no message (Reset allocates nothing)
     const std::string prefix = absl::StrCat("scenario.agents[", i, "].");
     for (int k = 0; k < 2; ++k) {
@@ -269,6 +301,12 @@ absl::Status MultiAgentWorld::ValidateScenario(const Scenario& scenario) const {
     COSAFE_RETURN_IF_ERROR(core::RequirePositive(absl::StrCat(prefix, "d_s"), spec.d_s));
     COSAFE_RETURN_IF_ERROR(
         core::RequireInRange(absl::StrCat(prefix, "alpha"), spec.alpha, 0.0, 1.0));
+    COSAFE_RETURN_IF_ERROR(core::RequirePositive(absl::StrCat(prefix, "a_max"), spec.a_max));
+    if (spec.a_max > options_.a_max) {
+      return absl::InvalidArgumentError(absl::StrCat(prefix, "a_max (", spec.a_max,
+                                                     ") must be <= the options' a_max (",
+                                                     options_.a_max, ")"));
+    }
   }
   return absl::OkStatus();
 }
@@ -288,7 +326,7 @@ absl::Status MultiAgentWorld::ResetToScenario(const Scenario& scenario,
     const AgentSpec& spec = scenario_.agents[i];
     states_[i].p = spec.start;
     states_[i].v = spec.velocity;
-    models_[i] = safety::SafetyModel{spec.d_s, options_.a_max};
+    models_[i] = safety::SafetyModel{spec.d_s, spec.a_max};
   }
   has_scenario_ = true;
   BeginEpisode(observation);
@@ -348,6 +386,7 @@ void MultiAgentWorld::BeginEpisode(Eigen::VectorXd* observation) {
             0.0);
   std::fill(diagnostics_.qp_feasible.begin(), diagnostics_.qp_feasible.end(), 1);
   goal_distance_ = (states_[0].p - scenario_.agents[0].goal).norm();
+  UpdateObservedAlpha(/*first=*/true);
   BuildFrame();
   for (int f = 0; f < options_.frame_stack; ++f) {
     stack_.segment(f * frame_dim_, frame_dim_) = frame_;
@@ -361,8 +400,9 @@ Eigen::Vector2d MultiAgentWorld::PdNominal(int agent) const {
   const safety::AgentState2D& s = states_[Index(agent)];
   const Eigen::Vector2d& goal = scenario_.agents[Index(agent)].goal;
   Eigen::Vector2d a = options_.k_p * (goal - s.p) - options_.k_d * s.v;
+  const double a_max = models_[Index(agent)].a_max;
   const double largest = a.cwiseAbs().maxCoeff();
-  if (largest > options_.a_max) a *= options_.a_max / largest;
+  if (largest > a_max) a *= a_max / largest;
   return a;
 }
 
@@ -380,7 +420,7 @@ absl::Status MultiAgentWorld::Step(const Eigen::VectorXd& action, StepResult* re
   COSAFE_RETURN_IF_ERROR(ValidateAction(action_space_, action));
 
   const size_t n = states_.size();
-  const double a_max = options_.a_max;
+  const double a_max = models_[0].a_max;  // the ego's own bound, <= the action space's
   const double dt = options_.dt;
   double clip = 0.0;
   for (int k = 0; k < 2; ++k) {
@@ -404,10 +444,7 @@ absl::Status MultiAgentWorld::Step(const Eigen::VectorXd& action, StepResult* re
     // Agent i >= 1 sees the ego in row 0; without filter_ego that row keeps
     // share 1 (shares_). The ego (filtered) shares every row.
     const safety::Qp2Solution solution =
-        i == 0 || options_.filter_ego
-            ? filter_.Filter(states_[i], models_[i], scenario_.agents[i].alpha, others_, a_nom)
-            : filter_.Filter(states_[i], models_[i], scenario_.agents[i].alpha, others_, a_nom,
-                             shares_);
+        FilterAgent(i, a_nom, i == 0 || options_.filter_ego ? ego_shares_ : shares_);
     applied_[i] = solution.a;
     diagnostics_.qp_feasible[i] = solution.feasible ? 1 : 0;
   }
@@ -469,12 +506,33 @@ absl::Status MultiAgentWorld::Step(const Eigen::VectorXd& action, StepResult* re
   result->truncated = !result->terminated && step_ >= options_.max_steps;
   done_ = result->terminated || result->truncated;
 
+  UpdateObservedAlpha(/*first=*/false);
   BuildFrame();
   const int stacked = options_.frame_stack;
   std::copy(stack_.data() + frame_dim_, stack_.data() + stacked * frame_dim_, stack_.data());
   stack_.tail(frame_dim_) = frame_;
   result->observation = stack_;
   return absl::OkStatus();
+}
+
+safety::Qp2Solution MultiAgentWorld::FilterAgent(size_t i, const Eigen::Vector2d& a_nom,
+                                                 std::span<const double> shares) {
+  // CbfQpFilter::Filter with a_box = a_max_i (rows linearised about a_nom).
+  rows_.clear();
+  for (size_t k = 0; k < others_.size(); ++k) {
+    safety::HalfPlane row = safety::LinearisedCbfConstraint(
+        states_[i], others_[k], models_[i], scenario_.agents[i].alpha, options_.dt, a_nom);
+    row.b *= shares[k];
+    rows_.push_back(row);
+  }
+  const double box = models_[i].a_max;
+  safety::Qp2Problem problem;
+  problem.a_nom = a_nom;
+  problem.constraints = rows_;
+  problem.lo = Eigen::Vector2d::Constant(-box);
+  problem.hi = Eigen::Vector2d::Constant(box);
+  problem.slack_weight = options_.slack_weight;
+  return safety::SolveQp2(problem);
 }
 
 // ---------------------------------------------------------------- bookkeeping
@@ -528,13 +586,33 @@ double MultiAgentWorld::SignedDistance() const {
 
 // ---------------------------------------------------------------- observation
 
+void MultiAgentWorld::UpdateObservedAlpha(bool first) {
+  for (size_t j = 0; j < observed_alpha_.size(); ++j) {
+    if (options_.alpha_source != AlphaSource::kEstimated) {
+      observed_alpha_[j] = scenario_.agents[j + 1].alpha;
+      continue;
+    }
+    safety::DecayRateEstimator& estimator = alpha_estimators_[j];
+    const double h = h_neighbour_now_[j];
+    if (first) {
+      estimator.Reset();
+    } else if (options_.alpha_fit == AlphaFit::kAbsolute) {
+      estimator.AddPair(h_previous_[j], h);
+    } else if (std::abs(h_previous_[j]) >= options_.alpha_fit_min_abs_h) {
+      estimator.AddPair(1.0, h / h_previous_[j]);
+    }
+    h_previous_[j] = h;
+    observed_alpha_[j] = estimator.Estimate();
+  }
+}
+
 void MultiAgentWorld::BuildFrame() {
   const double inv_field = 1.0 / options_.field_size;
   const double v_max = options_.obs_v_max;
   const double inv_v = 0.5 / v_max;
   const double h_lo = options_.obs_h_min;
   const double inv_h = 1.0 / (options_.obs_h_max - h_lo);
-  auto put_agent = [&](int offset, size_t agent, double h) {
+  auto put_agent = [&](int offset, size_t agent, double h, double alpha) {
     const safety::AgentState2D& s = states_[agent];
     const Eigen::Vector2d& g = scenario_.agents[agent].goal;
     double* out = frame_.data() + offset;
@@ -545,13 +623,13 @@ void MultiAgentWorld::BuildFrame() {
     out[4] = Clip01(g.x() * inv_field);
     out[5] = Clip01(g.y() * inv_field);
     out[6] = Clip01((h - h_lo) * inv_h);
-    out[7] = Clip01(scenario_.agents[agent].alpha);
+    out[7] = Clip01(alpha);
   };
 
   const size_t neighbours = states_.size() - 1;
   double h_e = options_.obs_h_max;
   for (size_t j = 0; j < neighbours; ++j) h_e = std::min(h_e, h_ego_now_[j]);
-  put_agent(0, 0, h_e);
+  put_agent(0, 0, h_e, scenario_.agents[0].alpha);
 
   // Nearest neighbours: insertion sort on (squared distance, index).
   const Eigen::Vector2d& p_e = states_[0].p;
@@ -569,7 +647,7 @@ void MultiAgentWorld::BuildFrame() {
     const int offset = kEgoFeatures + s * kNeighbourFeatures;
     if (s < filled) {
       const size_t j = Index(nearest_[Index(s)].second);
-      put_agent(offset, j, h_neighbour_now_[j - 1]);
+      put_agent(offset, j, h_neighbour_now_[j - 1], observed_alpha_[j - 1]);
       frame_[offset + kNeighbourFeatures - 1] = 1.0;
     } else {
       frame_.segment(offset, kNeighbourFeatures).setZero();

@@ -79,6 +79,37 @@ TEST(SpecConvertTest, SetFieldsOverrideDefaults) {
   EXPECT_EQ(lo->target_theta_deg[1], -5.0);
 }
 
+TEST(SpecConvertTest, MultiAgentPerAgentAMaxRangeMaps) {
+  v1::MultiAgentEnv e;
+  auto homogeneous = ToMultiAgentOptions(e);
+  ASSERT_TRUE(homogeneous.ok()) << homogeneous.status();
+  EXPECT_EQ(homogeneous->a_max_min, 0.0);  // 0 = a_max: every agent a_max
+  EXPECT_EQ(homogeneous->a_max_max, 0.0);
+  e.set_a_max(3.0);
+  e.set_a_max_min(1.0);
+  e.set_a_max_max(3.0);
+  auto o = ToMultiAgentOptions(e);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->a_max, 3.0);
+  EXPECT_EQ(o->a_max_min, 1.0);
+  EXPECT_EQ(o->a_max_max, 3.0);
+  e.set_a_max_max(3.5);  // beyond the ego's action space
+  auto bad = ToMultiAgentOptions(e);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad.status().message(), HasSubstr("environment.multi_agent: a_max_max"));
+  absl::StatusOr<LoadedSpec> r = Example("cosafe_heterogeneous.yaml");
+  ASSERT_TRUE(r.ok()) << r.status();
+  auto h = ToMultiAgentOptions(r->spec.environment().multi_agent());
+  ASSERT_TRUE(h.ok()) << h.status();
+  EXPECT_EQ(h->num_agents, 4);
+  EXPECT_EQ(h->a_max, 3.0);
+  EXPECT_EQ(h->a_max_min, 1.0);
+  EXPECT_EQ(h->a_max_max, 3.0);
+  EXPECT_EQ(h->d_s_min, 2.0);
+  EXPECT_EQ(h->d_s_max, 5.0);
+}
+
 TEST(SpecConvertTest, EnvironmentCreateRejectsBadOptionsWithThePath) {
   v1::DoubleIntegratorEnv e;
   e.set_dt(-1.0);
@@ -86,9 +117,17 @@ TEST(SpecConvertTest, EnvironmentCreateRejectsBadOptionsWithThePath) {
   ASSERT_FALSE(o.ok());
   EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(o.status().message(), HasSubstr("environment.double_integrator: "));
+  // The estimated alpha source maps (the world's estimator options are checked).
   v1::MultiAgentEnv m;
   m.set_alpha_source(v1::ALPHA_SOURCE_ESTIMATED);
-  EXPECT_EQ(ToMultiAgentOptions(m).status().code(), absl::StatusCode::kUnimplemented);
+  auto estimated = ToMultiAgentOptions(m);
+  ASSERT_TRUE(estimated.ok()) << estimated.status();
+  EXPECT_EQ(estimated->alpha_source, sim::AlphaSource::kEstimated);
+  m.mutable_alpha_estimator()->set_forgetting(0.0);
+  auto bad = ToMultiAgentOptions(m);
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad.status().message(),
+              HasSubstr("environment.multi_agent: alpha_estimator.forgetting"));
 }
 
 TEST(SpecConvertTest, EnvFactoryBuildsEveryEnvironment) {
@@ -110,7 +149,7 @@ TEST(SpecConvertTest, EnvFactoryBuildsEveryEnvironment) {
 }
 
 TEST(SpecConvertTest, CurriculumStageOverridesTheWorld) {
-  absl::StatusOr<LoadedSpec> r = Example("co_safe_2_agents.yaml");
+  absl::StatusOr<LoadedSpec> r = Example("cosafe_2agents.yaml");
   ASSERT_TRUE(r.ok()) << r.status();
   const std::vector<v1::CurriculumStage> stages = Stages(r->spec);
   ASSERT_EQ(stages.size(), 2u);
@@ -246,7 +285,7 @@ TEST(SpecConvertTest, SeedsAndStagesDefaults) {
 }
 
 TEST(SpecConvertTest, RoundTripsThroughProtoBinary) {
-  for (const char* name : {"quickstart.yaml", "dubins_table_3_1_filtered.yaml", "co_safe_2_agents.yaml"}) {
+  for (const char* name : {"quickstart.yaml", "dubins_table_3_1_filtered.yaml", "cosafe_2agents.yaml"}) {
     absl::StatusOr<LoadedSpec> r = Example(name);
     ASSERT_TRUE(r.ok()) << name << ": " << r.status();
     std::string bytes;

@@ -38,6 +38,18 @@
 //   shared slack then relaxes all its rows, and it pushes into a third
 //   agent, whose share-1/2 row assumes it does its half. Asserted as a
 //   regression bound: >= -0.55 m, at most 5 % of episodes below -0.05 m.
+// Per-agent a_max (beyond the thesis), 4 agents, 200 episodes on the seeds
+// of the 4-agent rows, worst margin to min(D_s) / episodes below -5 cm /
+// worst margin to max(D_s) / truncated / infeasible QPs:
+//   setting              responsibility 1                0.5
+//   a_max 2 (all)        -0.440 / 2 / -1.22 / 13 / 4048  -0.481 / 3 / -1.33 / 20 / 2545
+//   a_max 3 (all)        -0.360 / 2 / -1.18 /  6 / 2482  -0.239 / 2 / -1.22 /  8 / 1712
+//   a_max_i ~ U[1, 3]    -0.244 / 3 / -1.80 / 29 / 10521 -0.118 / 2 / -1.73 / 38 / 6958
+// The smaller-D_s margin is no worse with mixed braking, but the larger D_s
+// of a pair is breached further and the slow agents' tighter boxes make
+// their QPs infeasible 2.6-2.7x as often (more episodes run out of time).
+// Asserted as regression bounds on the U[1, 3] row: >= -0.3 m (responsibility
+// 1) and >= -0.15 m (0.5), at most 5 % of the episodes below -0.05 m.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -72,6 +84,8 @@ struct Setting {
   double responsibility = 1.0;
   double d_s_min = 2.0, d_s_max = 5.0;
   double alpha_min = 0.1, alpha_max = 1.0;
+  double a_max = 2.0, a_max_min = 0.0, a_max_max = 0.0;  // 0 = a_max
+  int episodes = kEpisodesPerSize;
 };
 
 Summary RunEpisodes(const Setting& setting) {
@@ -84,6 +98,9 @@ Summary RunEpisodes(const Setting& setting) {
   options.d_s_max = setting.d_s_max;
   options.alpha_min = setting.alpha_min;
   options.alpha_max = setting.alpha_max;
+  options.a_max = setting.a_max;
+  options.a_max_min = setting.a_max_min;
+  options.a_max_max = setting.a_max_max;
   absl::StatusOr<std::unique_ptr<MultiAgentWorld>> created = MultiAgentWorld::Create(options);
   EXPECT_TRUE(created.ok()) << created.status();
   MultiAgentWorld& world = **created;
@@ -92,7 +109,7 @@ Summary RunEpisodes(const Setting& setting) {
   Eigen::VectorXd action(2);
   StepResult result;
   const int num_agents = setting.num_agents;
-  for (int episode = 0; episode < kEpisodesPerSize; ++episode) {
+  for (int episode = 0; episode < setting.episodes; ++episode) {
     const uint64_t seed = 1000003ULL * static_cast<uint64_t>(num_agents) + episode;
     EXPECT_TRUE(world.Reset(seed, &obs).ok());
     while (!world.episode_over()) {
@@ -114,12 +131,13 @@ Summary RunEpisodes(const Setting& setting) {
     if (stats.min_margin_both < -0.05) ++summary.episodes_below_5cm;
   }
   std::printf(
-      "N=%d all_pairs_cross=%d responsibility=%g D_s [%g, %g] alpha [%g, %g]: %d episodes, "
-      "%lld steps; worst margin to min(D_s) %.5f m (%.3f %%), episodes below -5 cm %d; worst "
-      "margin to max(D_s) %.5f m (%.3f %%); truncated %d, infeasible QPs %lld, pair-steps "
-      "inside max(D_s) %lld\n",
+      "N=%d all_pairs_cross=%d responsibility=%g D_s [%g, %g] alpha [%g, %g] a_max %g [%g, %g]: "
+      "%d episodes, %lld steps; worst margin to min(D_s) %.5f m (%.3f %%), episodes below -5 cm "
+      "%d; worst margin to max(D_s) %.5f m (%.3f %%); truncated %d, infeasible QPs %lld, "
+      "pair-steps inside max(D_s) %lld\n",
       num_agents, setting.all_pairs_cross ? 1 : 0, setting.responsibility, setting.d_s_min,
-      setting.d_s_max, setting.alpha_min, setting.alpha_max, kEpisodesPerSize,
+      setting.d_s_max, setting.alpha_min, setting.alpha_max, setting.a_max, setting.a_max_min,
+      setting.a_max_max, setting.episodes,
       static_cast<long long>(summary.steps), summary.worst_both,
       100.0 * summary.worst_relative_both, summary.episodes_below_5cm, summary.worst_margin,
       100.0 * summary.worst_relative, summary.truncated,
@@ -197,6 +215,31 @@ TEST(MultiAgentWorldSlowTest, SharedResponsibilityFourAgentsStayNearTheSmallerSa
   Record("", s);
   EXPECT_GE(s.worst_both, -0.55);
   EXPECT_LE(s.episodes_below_5cm, kEpisodesPerSize / 20);
+}
+
+// ---------------------------------------------------------------- per-agent a_max
+
+// Heterogeneous braking (beyond the thesis): a_max_i ~ U[1, 3] m/s^2 per
+// agent on top of the random D_s and alpha, 200 episodes on the seeds of the
+// 4-agent rows (the same starts, goals, D_s and alpha: the a_max draws use
+// their own stream), with the homogeneous a_max = 2 and 3 on those seeds
+// for comparison (file comment). Regression bounds on the heterogeneous
+// rows only.
+TEST(MultiAgentWorldSlowTest, FourAgentsWithPerAgentAMaxStayNearTheSmallerSafetyDistance) {
+  for (double responsibility : {1.0, 0.5}) {
+    const std::string prefix = responsibility == 1.0 ? "thesis_" : "shared_";
+    Setting setting{.num_agents = 4, .all_pairs_cross = true, .responsibility = responsibility,
+                    .episodes = 200};
+    Record(prefix + "a_max_2_", RunEpisodes(setting));
+    setting.a_max = 3.0;
+    Record(prefix + "a_max_3_", RunEpisodes(setting));
+    setting.a_max_min = 1.0;
+    setting.a_max_max = 3.0;
+    const Summary s = RunEpisodes(setting);
+    Record(prefix + "a_max_1_3_", s);
+    EXPECT_GE(s.worst_both, responsibility == 1.0 ? -0.3 : -0.15);
+    EXPECT_LE(s.episodes_below_5cm, setting.episodes / 20);
+  }
 }
 
 // ---------------------------------------------------------------- option plumbing

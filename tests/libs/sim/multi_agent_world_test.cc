@@ -1,5 +1,6 @@
 #include "libs/sim/multi_agent_world.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -8,6 +9,8 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "libs/core/random.h"
+#include "libs/safety/cbf_qp_filter.h"
 #include "libs/safety/pairwise_cbf.h"
 #include "tests/support/alloc_counter.h"
 
@@ -276,6 +279,16 @@ TEST(MultiAgentWorldTest, OptionErrorsNameTheField) {
     auto b = o;
     b.co_safe_epsilon = std::numeric_limits<double>::quiet_NaN();
     expect_error(b, "co_safe_epsilon");
+  }
+  {
+    auto b = o;
+    b.alpha_estimator.forgetting = 0.0;
+    expect_error(b, "alpha_estimator.forgetting");
+  }
+  {
+    auto b = o;
+    b.alpha_estimator.prior_alpha = 1.5;
+    expect_error(b, "alpha_estimator.prior_alpha");
   }
   // Equal bounds fix the value; defaults are valid.
   auto fixed = o;
@@ -670,13 +683,9 @@ TEST(MultiAgentWorldTest, SetStateRestartsTheClock) {
   EXPECT_EQ(world->SetState(state, &obs).code(), absl::StatusCode::kInvalidArgument);
 }
 
-TEST(MultiAgentWorldTest, SteadyStateStepAndResetAllocateNothing) {
-  if (!cosafe::testing::AllocationCountingAvailable()) {
-    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
-  }
-  MultiAgentWorldOptions options;
-  options.num_agents = 4;
-  options.filter_ego = true;
+// Steps the PD ego through episodes, resetting with fresh seeds, and
+// expects no allocation after the first step.
+void ExpectSteadyStateAllocatesNothing(const MultiAgentWorldOptions& options) {
   auto world = MakeWorld(options);
   Eigen::VectorXd obs;
   ASSERT_TRUE(world->Reset(0, &obs).ok());
@@ -705,6 +714,196 @@ TEST(MultiAgentWorldTest, SteadyStateStepAndResetAllocateNothing) {
   EXPECT_EQ(fresh.size(), 100);
 }
 
+class MultiAgentWorldAllocationTest : public ::testing::TestWithParam<AlphaSource> {};
+
+TEST_P(MultiAgentWorldAllocationTest, SteadyStateStepAndResetAllocateNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
+  MultiAgentWorldOptions options;
+  options.num_agents = 4;
+  options.filter_ego = true;
+  options.alpha_source = GetParam();
+  ExpectSteadyStateAllocatesNothing(options);
+}
+
+// Per-agent a_max (a new model and box per agent and episode), the ego
+// unfiltered (the per-row shares path).
+TEST(MultiAgentWorldHeterogeneousAllocationTest, SteadyStateStepAndResetAllocateNothing) {
+  if (!cosafe::testing::AllocationCountingAvailable()) {
+    GTEST_SKIP() << cosafe::testing::kAllocationCountingUnavailable;
+  }
+  for (bool filter_ego : {true, false}) {
+    SCOPED_TRACE(filter_ego);
+    MultiAgentWorldOptions options;
+    options.num_agents = 4;
+    options.filter_ego = filter_ego;
+    options.a_max = 3.0;
+    options.a_max_min = 1.0;
+    options.neighbour_responsibility = 0.5;
+    ExpectSteadyStateAllocatesNothing(options);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(AlphaSources, MultiAgentWorldAllocationTest,
+                         ::testing::Values(AlphaSource::kKnown, AlphaSource::kEstimated),
+                         [](const ::testing::TestParamInfo<AlphaSource>& param_info) {
+                           return param_info.param == AlphaSource::kKnown ? "Known" : "Estimated";
+                         });
+
+// A crossing in which the neighbour's filter against the unfiltered PD ego
+// becomes active: both start at rest 10 m from the common centre.
+Scenario CrossingScenario(double alpha_j) {
+  Scenario scenario;
+  scenario.agents = {Spec({0, 10}, {20, 10}, 2.0, 0.5), Spec({10, 0}, {10, 20}, 3.0, alpha_j)};
+  return scenario;
+}
+
+// Eq. 2.1 in closed form over h_0..h_n with forgetting rho, ridge lambda and
+// prior alpha_0, clamped to [0, 1] (independent of the estimator class).
+double RidgeAlpha(const std::vector<double>& h, double lambda, double alpha0, double rho) {
+  double num = lambda * alpha0;
+  double den = lambda;
+  const size_t n = h.size() - 1;
+  for (size_t k = 0; k < n; ++k) {
+    const double w = std::pow(rho, static_cast<double>(n - 1 - k));
+    num += w * h[k] * (h[k] - h[k + 1]);
+    den += w * h[k] * h[k];
+  }
+  return std::clamp(num / den, 0.0, 1.0);
+}
+
+TEST(MultiAgentWorldTest, KnownAlphaSourceObservesTheTrueAlpha) {
+  MultiAgentWorldOptions options;
+  options.num_agents = 3;
+  auto world = MakeWorld(options);
+  Eigen::VectorXd obs;
+  ASSERT_TRUE(world->Reset(5, &obs).ok());
+  ASSERT_EQ(world->observed_alpha().size(), 2u);
+  StepResult r;
+  for (int t = 0; t < 30; ++t) ASSERT_TRUE(world->Step(PdAction(*world), &r).ok());
+  for (int j = 1; j < 3; ++j) {
+    EXPECT_EQ(world->observed_alpha()[static_cast<size_t>(j - 1)],
+              world->scenario().agents[static_cast<size_t>(j)].alpha);
+  }
+}
+
+TEST(MultiAgentWorldTest, EstimatedAlphaIsTheRidgeEstimateInTheObservation) {
+  for (AlphaFit fit : {AlphaFit::kAbsolute, AlphaFit::kRelative}) {
+    SCOPED_TRACE(fit == AlphaFit::kAbsolute ? "absolute" : "relative");
+    MultiAgentWorldOptions options;
+    options.alpha_source = AlphaSource::kEstimated;
+    options.alpha_estimator = {.ridge = 0.01, .prior_alpha = 0.4, .forgetting = 0.8};
+    options.alpha_fit = fit;
+    auto world = MakeWorld(options);
+    Eigen::VectorXd obs;
+    ASSERT_TRUE(world->ResetToScenario(CrossingScenario(0.3), &obs).ok());
+    const int slot_alpha = MultiAgentWorld::kEgoFeatures + 7;
+    // Before any pair: the prior, in every stacked frame.
+    EXPECT_EQ(world->observed_alpha()[0], 0.4);
+    for (int f = 0; f < 3; ++f) EXPECT_EQ(obs[f * world->frame_dim() + slot_alpha], 0.4);
+    std::vector<double> h = {world->last_step().h_neighbour[0]};
+    // kRelative feeds (1, h_{k+1} / h_k): the same closed form over the
+    // sequence 1, r_0 with one pair per ratio.
+    double sum_hd = 0.0;
+    double sum_hh = 0.0;
+    StepResult r;
+    for (int t = 0; t < 120; ++t) {
+      ASSERT_TRUE(world->Step(PdAction(*world), &r).ok());
+      h.push_back(world->last_step().h_neighbour[0]);
+      const double h_k = h[h.size() - 2];
+      const double ratio = h.back() / h_k;
+      if (std::abs(h_k) >= 1e-3) {  // alpha_fit_min_abs_h
+        sum_hd = 0.8 * sum_hd + (1.0 - ratio);
+        sum_hh = 0.8 * sum_hh + 1.0;
+      }
+      const double expected = fit == AlphaFit::kAbsolute
+                                  ? RidgeAlpha(h, 0.01, 0.4, 0.8)
+                                  : std::clamp((0.004 + sum_hd) / (0.01 + sum_hh), 0.0, 1.0);
+      ASSERT_NEAR(world->observed_alpha()[0], expected, 1e-9) << "step " << t;
+      ASSERT_EQ(r.observation[2 * world->frame_dim() + slot_alpha], world->observed_alpha()[0]);
+    }
+    // The reward's eq. 2.4 value keeps the true alpha.
+    EXPECT_NEAR(world->last_step().cbf_condition_approx[0], h[120] - 0.7 * h[119], 1e-12);
+    // A new episode forgets the previous one's pairs.
+    ASSERT_TRUE(world->ResetToScenario(CrossingScenario(0.3), &obs).ok());
+    EXPECT_EQ(world->observed_alpha()[0], 0.4);
+    EXPECT_EQ(obs[2 * world->frame_dim() + slot_alpha], 0.4);
+    ASSERT_TRUE(world->Step(PdAction(*world), &r).ok());
+    const double h1 = world->last_step().h_neighbour[0];
+    const double first = fit == AlphaFit::kAbsolute
+                             ? RidgeAlpha({h[0], h1}, 0.01, 0.4, 0.8)
+                             : (0.01 * 0.4 + 1.0 - h1 / h[0]) / 1.01;
+    EXPECT_NEAR(world->observed_alpha()[0], first, 1e-12);
+  }
+}
+
+// Per-alpha statistics of the estimate while j's row w.r.t. the ego is
+// binding (|c_k| < 1e-3) for more than `warmup` consecutive steps.
+struct EstimateErrors {
+  int binding = 0;     // binding steps
+  int counted = 0;     // binding steps after the warm-up
+  double worst = 0.0;  // max |alpha_hat - alpha| over the counted steps
+  double mean = 0.0;   // mean alpha_hat - alpha over the counted steps
+};
+
+EstimateErrors RunCrossing(const MultiAgentWorldOptions& options, double alpha,
+                           bool constant_velocity_ego, int warmup) {
+  auto world = MakeWorld(options);
+  Scenario scenario = CrossingScenario(alpha);
+  if (constant_velocity_ego) scenario.agents[0].velocity = {1.5, 0.0};
+  Eigen::VectorXd obs;
+  EXPECT_TRUE(world->ResetToScenario(scenario, &obs).ok());
+  StepResult r;
+  EstimateErrors e;
+  int run = 0;
+  double sum = 0.0;
+  while (!world->episode_over()) {
+    EXPECT_TRUE(world->Step(constant_velocity_ego ? Action(0, 0) : PdAction(*world), &r).ok());
+    const bool binding = std::abs(world->last_step().cbf_condition_true[0]) < 1e-3;
+    run = binding ? run + 1 : 0;
+    e.binding += binding ? 1 : 0;
+    if (run > warmup) {
+      const double error = world->observed_alpha()[0] - alpha;
+      e.worst = std::max(e.worst, std::abs(error));
+      sum += error;
+      ++e.counted;
+    }
+  }
+  if (e.counted > 0) e.mean = sum / e.counted;
+  return e;
+}
+
+TEST(MultiAgentWorldTest, EstimatedAlphaConvergesWhileTheNeighboursConstraintIsActive) {
+  // The ego crosses at constant velocity (j's model, eq. 2.2), so while j's
+  // row is binding h_j(x_{k+1}) = (1 - alpha_j) h_j(x_k) and the default
+  // kRelative fit converges. Measured worst |alpha_hat - alpha| after 10
+  // binding steps: 0.0012 / 0.0049 / 0.078 (alpha 0.8 decays h below
+  // alpha_fit_min_abs_h = 1e-4 within a few steps, which freezes the fit).
+  MultiAgentWorldOptions options;
+  options.alpha_source = AlphaSource::kEstimated;
+  const double alphas[] = {0.2, 0.5, 0.8};
+  const double bounds[] = {0.002, 0.006, 0.09};
+  for (int i = 0; i < 3; ++i) {
+    SCOPED_TRACE(alphas[i]);
+    const EstimateErrors e = RunCrossing(options, alphas[i], /*constant_velocity_ego=*/true, 10);
+    EXPECT_GE(e.counted, 10);
+    EXPECT_LE(e.worst, bounds[i]);
+    // Eq. 2.1 as written (kAbsolute) weighs the binding pairs by h_k^2 ~ 0:
+    // it stays far off (measured 0.44 for alpha 0.5 with rho 0.9).
+    MultiAgentWorldOptions absolute = options;
+    absolute.alpha_fit = AlphaFit::kAbsolute;
+    absolute.alpha_estimator.forgetting = 0.9;
+    const EstimateErrors a = RunCrossing(absolute, alphas[i], true, 10);
+    EXPECT_LT(a.mean, -0.1);
+    // An accelerating (PD) ego breaks j's constant-velocity model: the fit
+    // is biased low (measured mean -0.16 / -0.46 / -0.74).
+    const EstimateErrors p = RunCrossing(options, alphas[i], /*constant_velocity_ego=*/false, 10);
+    EXPECT_GE(p.counted, 10);
+    EXPECT_LT(p.mean, -0.1);
+  }
+}
+
 TEST(MultiAgentWorldTest, SpacesAndName) {
   MultiAgentWorldOptions options;
   options.num_agents = 4;
@@ -716,6 +915,244 @@ TEST(MultiAgentWorldTest, SpacesAndName) {
   absl::StatusOr<Eigen::VectorXd> obs = world->Reset(1);
   ASSERT_TRUE(obs.ok());
   EXPECT_EQ(obs->size(), world->observation_space().dim());
+}
+
+// ---------------------------------------------------------------- per-agent a_max
+
+TEST(MultiAgentWorldTest, PerAgentAMaxIsSampledInRangeAndReproducible) {
+  MultiAgentWorldOptions homogeneous;
+  homogeneous.num_agents = 4;
+  homogeneous.a_max = 3.0;
+  MultiAgentWorldOptions heterogeneous = homogeneous;
+  heterogeneous.a_max_min = 1.0;  // a_max_max = 0: a_max = 3
+  auto same = MakeWorld(homogeneous);
+  auto world = MakeWorld(heterogeneous);
+  auto again = MakeWorld(heterogeneous);
+  double lo = std::numeric_limits<double>::infinity();
+  double hi = -lo;
+  for (uint64_t seed = 0; seed < 200; ++seed) {
+    const Scenario h = same->SampleScenario(seed);
+    const Scenario s = world->SampleScenario(seed);
+    const Scenario t = again->SampleScenario(seed);
+    // Independently: uniform in [1, 3) from the documented derived stream.
+    core::RandomStream stream = core::RandomStream::ForStream(seed, MultiAgentWorld::kAMaxStream);
+    for (size_t i = 0; i < 4; ++i) {
+      const AgentSpec& a = s.agents[i];
+      EXPECT_EQ(h.agents[i].a_max, 3.0);
+      EXPECT_EQ(a.a_max, 1.0 + 2.0 * stream.Uniform01()) << seed;
+      EXPECT_GE(a.a_max, 1.0);
+      EXPECT_LT(a.a_max, 3.0);
+      EXPECT_EQ(a.a_max, t.agents[i].a_max);
+      lo = std::min(lo, a.a_max);
+      hi = std::max(hi, a.a_max);
+      // The a_max range does not shift the other draws (paired scenarios).
+      EXPECT_EQ(a.start, h.agents[i].start) << seed;
+      EXPECT_EQ(a.goal, h.agents[i].goal) << seed;
+      EXPECT_EQ(a.d_s, h.agents[i].d_s) << seed;
+      EXPECT_EQ(a.alpha, h.agents[i].alpha) << seed;
+    }
+  }
+  EXPECT_LT(lo, 1.05);
+  EXPECT_GT(hi, 2.95);
+  // Reset uses the sampled values: models and PD saturation per agent.
+  Eigen::VectorXd obs;
+  ASSERT_TRUE(world->Reset(17, &obs).ok());
+  const Scenario expected = world->SampleScenario(17);
+  for (int i = 0; i < 4; ++i) {
+    const double a_max = expected.agents[static_cast<size_t>(i)].a_max;
+    EXPECT_EQ(world->scenario().agents[static_cast<size_t>(i)].a_max, a_max);
+    // Every agent starts on the border, >= 20 m from its goal: saturated.
+    EXPECT_NEAR(world->PdNominal(i).cwiseAbs().maxCoeff(), a_max, 1e-12) << i;
+  }
+  // Equal bounds fix the value.
+  heterogeneous.a_max_min = heterogeneous.a_max_max = 1.5;
+  for (const AgentSpec& a : MakeWorld(heterogeneous)->SampleScenario(3).agents) {
+    EXPECT_EQ(a.a_max, 1.5);
+  }
+}
+
+// The explicit homogeneous range equals the default (0, 0) bit for bit.
+TEST(MultiAgentWorldTest, ExplicitHomogeneousAMaxRangeEqualsTheDefault) {
+  MultiAgentWorldOptions options;
+  options.num_agents = 4;
+  options.filter_ego = true;
+  MultiAgentWorldOptions explicit_range = options;
+  explicit_range.a_max_min = explicit_range.a_max_max = options.a_max;
+  auto a = MakeWorld(options);
+  auto b = MakeWorld(explicit_range);
+  for (uint64_t seed : {4u, 5u}) {
+    Eigen::VectorXd oa, ob;
+    ASSERT_TRUE(a->Reset(seed, &oa).ok());
+    ASSERT_TRUE(b->Reset(seed, &ob).ok());
+    ASSERT_EQ(oa, ob);
+    StepResult ra, rb;
+    while (!a->episode_over()) {
+      ASSERT_TRUE(a->Step(PdAction(*a), &ra).ok());
+      ASSERT_TRUE(b->Step(PdAction(*b), &rb).ok());
+      ASSERT_EQ(ra.observation, rb.observation);
+      ASSERT_EQ(ra.reward, rb.reward);
+    }
+    EXPECT_TRUE(b->episode_over());
+    EXPECT_EQ(a->State(), b->State());
+  }
+}
+
+// Three agents with a_max 1 (ego), 0.5 and 3 in a 3 m/s^2 world: a head-on
+// encounter of the two slow agents. Every step, each filtered agent's action
+// equals safety::CbfQpFilter built independently with that agent's box and
+// model {D_s_i, a_max_i} (the same QP, so bit-identical), stays in its own
+// box, and the h values use the owner's model.
+TEST(MultiAgentWorldTest, EachAgentFiltersWithItsOwnAMax) {
+  struct Variant {
+    bool filter_ego;
+    double responsibility;
+  };
+  for (const Variant variant : {Variant{true, 1.0}, Variant{false, 0.5}}) {
+    SCOPED_TRACE(variant.filter_ego ? "filtered ego" : "unfiltered ego, shares 0.5");
+    MultiAgentWorldOptions options;
+    options.num_agents = 3;
+    options.a_max = 3.0;
+    options.filter_ego = variant.filter_ego;
+    options.neighbour_responsibility = variant.responsibility;
+    auto world = MakeWorld(options);
+    Scenario scenario;
+    scenario.agents = {Spec({2, 10}, {18, 10}, 2.0, 0.3, {2.0, 0.0}),
+                       Spec({18, 10.3}, {2, 10.3}, 2.5, 0.2, {-1.5, 0.0}),
+                       Spec({2, 1}, {18, 1}, 2.0, 0.5)};
+    const double a_max[] = {1.0, 0.5, 3.0};
+    for (size_t i = 0; i < 3; ++i) scenario.agents[i].a_max = a_max[i];
+    Eigen::VectorXd obs;
+    ASSERT_TRUE(world->ResetToScenario(scenario, &obs).ok());
+    // The slow agent's PD nominal saturates at its own bound.
+    EXPECT_NEAR(world->PdNominal(1).cwiseAbs().maxCoeff(), 0.5, 1e-15);
+    int slow_active = 0;     // steps where the 0.5 agent's filter changed its action
+    int model_mattered = 0;  // steps where the world's a_max = 3 would have given another action
+    StepResult r;
+    for (int t = 0; t < 200 && !world->episode_over(); ++t) {
+      std::vector<safety::AgentState2D> states;
+      std::vector<Eigen::Vector2d> nominal;
+      for (int i = 0; i < 3; ++i) {
+        states.push_back(world->agent_state(i));
+        nominal.push_back(world->PdNominal(i));
+      }
+      // The unfiltered ego asks for more than its bound: clipped to +-1.
+      const Eigen::Vector2d asked = variant.filter_ego ? nominal[0] : 2.5 * nominal[0];
+      ASSERT_TRUE(world->Step(Action(asked.x(), asked.y()), &r).ok());
+      if (!variant.filter_ego) {
+        const Eigen::Vector2d clipped = asked.cwiseMax(-1.0).cwiseMin(1.0);
+        EXPECT_EQ(world->applied_action(0), clipped);
+        EXPECT_EQ(r.info.action_clipped, clipped != asked);
+        EXPECT_DOUBLE_EQ(r.info.action_clip_amount, (clipped - asked).cwiseAbs().maxCoeff());
+      }
+      for (int i = 0; i < 3; ++i) {
+        const auto ui = static_cast<size_t>(i);
+        EXPECT_LE(world->applied_action(i).cwiseAbs().maxCoeff(), a_max[ui]) << i << " " << t;
+        if (i == 0 && !variant.filter_ego) continue;
+        std::vector<safety::AgentState2D> others;
+        std::vector<double> shares;
+        for (int j = 0; j < 3; ++j) {
+          if (j == i) continue;
+          others.push_back(states[static_cast<size_t>(j)]);
+          shares.push_back(j == 0 && !variant.filter_ego ? 1.0 : variant.responsibility);
+        }
+        auto filter_with = [&](double bound) {
+          safety::CbfQpFilter filter =
+              safety::CbfQpFilter::Create({.dt = 0.05, .a_box = bound, .max_neighbours = 2})
+                  .value();
+          const safety::SafetyModel model{scenario.agents[ui].d_s, bound};
+          return filter.Filter(states[ui], model, scenario.agents[ui].alpha, others, nominal[ui],
+                               shares).a;
+        };
+        EXPECT_EQ(world->applied_action(i), filter_with(a_max[ui])) << i << " " << t;
+        if (world->applied_action(i) != filter_with(options.a_max)) ++model_mattered;
+        if (i == 1 && world->applied_action(1) != nominal[1]) ++slow_active;
+      }
+      // h of the ego with its model, h_j with neighbour j's.
+      const safety::AgentState2D& ego = world->agent_state(0);
+      double h_e = options.obs_h_max;
+      for (int j = 1; j < 3; ++j) {
+        const auto uj = static_cast<size_t>(j);
+        const safety::AgentState2D& other = world->agent_state(j);
+        const double h_ej = safety::PairwiseCbf(ego, other, {2.0, 1.0});
+        EXPECT_EQ(world->last_step().h_ego[uj - 1], h_ej);
+        EXPECT_EQ(world->last_step().h_neighbour[uj - 1],
+                  safety::PairwiseCbf(other, ego, {scenario.agents[uj].d_s, a_max[uj]}));
+        h_e = std::min(h_e, h_ej);
+      }
+      const double h_slot = r.observation[2 * world->frame_dim() + 6];
+      EXPECT_NEAR(h_slot, std::clamp((h_e + 10.0) / 25.0, 0.0, 1.0), 1e-15);
+    }
+    EXPECT_GT(slow_active, 5);
+    EXPECT_GT(model_mattered, 5);
+    // Alone, the slow agent still keeps to its bound: p_{k+1} - 2 p_k + p_{k-1}
+    // = (a_k + a_{k-1}) dt^2 / 2 for piecewise-constant acceleration.
+    absl::StatusOr<SoloTrajectory> solo = MultiAgentWorld::SimulateSolo(options, scenario, 1);
+    ASSERT_TRUE(solo.ok()) << solo.status();
+    double peak = 0.0;
+    for (size_t k = 1; k + 1 < solo->positions.size(); ++k) {
+      const Eigen::Vector2d d2 =
+          solo->positions[k + 1] - 2.0 * solo->positions[k] + solo->positions[k - 1];
+      peak = std::max(peak, d2.cwiseAbs().maxCoeff() / (0.05 * 0.05));
+    }
+    EXPECT_LE(peak, 0.5 + 1e-6);
+    EXPECT_GT(peak, 0.49);
+  }
+}
+
+TEST(MultiAgentWorldTest, AMaxRangeErrorsNameTheField) {
+  auto expect_error = [](MultiAgentWorldOptions o, const char* field) {
+    absl::StatusOr<std::unique_ptr<MultiAgentWorld>> world = MultiAgentWorld::Create(o);
+    ASSERT_FALSE(world.ok()) << field;
+    EXPECT_EQ(world.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(world.status().message(), HasSubstr(field));
+  };
+  MultiAgentWorldOptions o;
+  o.a_max = 3.0;
+  {
+    auto b = o;
+    b.a_max_min = -1.0;
+    expect_error(b, "a_max_min");
+  }
+  {
+    auto b = o;
+    b.a_max_max = std::numeric_limits<double>::quiet_NaN();
+    expect_error(b, "a_max_max");
+  }
+  {
+    auto b = o;
+    b.a_max_max = 3.5;  // above the action space
+    expect_error(b, "a_max_max");
+  }
+  {
+    auto b = o;
+    b.a_max_min = 3.5;  // with a_max_max = 0 = a_max
+    expect_error(b, "a_max_min");
+  }
+  {
+    auto b = o;
+    b.a_max_min = 2.5;
+    b.a_max_max = 1.5;
+    expect_error(b, "a_max_min");
+  }
+  o.a_max_min = 1.0;
+  o.a_max_max = 3.0;
+  EXPECT_TRUE(MultiAgentWorld::Create(o).ok());
+}
+
+TEST(MultiAgentWorldTest, ScenarioAMaxErrorsNameTheAgent) {
+  auto world = MakeWorld(MultiAgentWorldOptions{});  // a_max 2
+  Scenario scenario;
+  scenario.agents = {Spec({0, 10}, {20, 10}, 2.0, 0.5), Spec({10, 0}, {10, 20}, 2.0, 0.5)};
+  Eigen::VectorXd obs;
+  for (double bad : {0.0, -1.0, 2.5, std::numeric_limits<double>::quiet_NaN()}) {
+    scenario.agents[1].a_max = bad;
+    const absl::Status s = world->ResetToScenario(scenario, &obs);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_THAT(s.message(), HasSubstr("scenario.agents[1].a_max")) << bad;
+  }
+  scenario.agents[1].a_max = 0.7;
+  EXPECT_TRUE(world->ResetToScenario(scenario, &obs).ok());
+  EXPECT_EQ(world->scenario().agents[1].a_max, 0.7);
 }
 
 }  // namespace
