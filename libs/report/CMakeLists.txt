@@ -3,4 +3,4 @@
 # HTML page. Pure: no SQLite, DDS or gRPC.
 file(GLOB COSAFE_REPORT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 cosafe_library(report SOURCES ${COSAFE_REPORT_SOURCES}
-  DEPS cosafe::core absl::status absl::statusor absl::strings)
+  DEPS cosafe::core Eigen3::Eigen absl::status absl::statusor absl::strings)

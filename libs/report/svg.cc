@@ -1,8 +1,10 @@
 #include "libs/report/svg.h"
 
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 
 namespace cosafe::report {
@@ -197,6 +199,32 @@ std::string StandaloneSvg(absl::string_view svg) {
     absl::StrAppend(&out, svg);
   }
   return out;
+}
+
+absl::StatusOr<std::string> InlinableSvg(const std::string& bytes, const std::string& name) {
+  const std::string lower = absl::AsciiStrToLower(bytes);
+  const size_t start = lower.find("<svg");
+  const size_t end = lower.rfind("</svg>");
+  if (start == std::string::npos || end == std::string::npos || end < start) {
+    return absl::InvalidArgumentError(absl::StrCat(name, " is not an SVG document"));
+  }
+  for (const char* bad : {"<script", "javascript:", "<foreignobject", "<iframe", "<!entity"}) {
+    if (lower.find(bad) != std::string::npos) {
+      return absl::InvalidArgumentError(absl::StrCat(name, " contains '", bad, "'"));
+    }
+  }
+  for (size_t i = 0; i + 3 < lower.size(); ++i) {
+    if (!std::isspace(static_cast<unsigned char>(lower[i])) || lower.compare(i + 1, 2, "on") != 0) {
+      continue;
+    }
+    size_t k = i + 3;
+    while (k < lower.size() && std::isalpha(static_cast<unsigned char>(lower[k]))) ++k;
+    while (k < lower.size() && std::isspace(static_cast<unsigned char>(lower[k]))) ++k;
+    if (k > i + 3 && k < lower.size() && lower[k] == '=') {
+      return absl::InvalidArgumentError(absl::StrCat(name, " has an event handler attribute"));
+    }
+  }
+  return bytes.substr(start, end + 6 - start);
 }
 
 }  // namespace cosafe::report

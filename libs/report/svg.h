@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 
 namespace cosafe::report {
@@ -107,5 +108,11 @@ class SvgBuilder {
 // `svg` (from SvgBuilder::Finish) with the SVG namespace and an XML
 // declaration, for writing a standalone .svg file.
 std::string StandaloneSvg(absl::string_view svg);
+
+// The <svg>...</svg> element of a stored SVG document, for inlining in a
+// report page that has no scripts and must stay so: InvalidArgument naming
+// `name` when it is not an SVG document or has scripts, javascript: URLs,
+// event handler attributes, foreign objects, iframes or entities.
+absl::StatusOr<std::string> InlinableSvg(const std::string& bytes, const std::string& name);
 
 }  // namespace cosafe::report

@@ -100,4 +100,19 @@ TEST(SvgBuilderTest, StandaloneAddsTheNamespace) {
 }
 
 }  // namespace
+TEST(InlinableSvgTest, KeepsTheSvgElementAndRefusesActiveContent) {
+  auto ok = InlinableSvg("<?xml version=\"1.0\"?>\n<svg width=\"2\"><rect/></svg>\n", "a.svg");
+  ASSERT_TRUE(ok.ok()) << ok.status();
+  EXPECT_EQ(*ok, "<svg width=\"2\"><rect/></svg>");
+  for (const char* bad : {"<svg><script>x</script></svg>", "<svg><a href=\"javascript:x\"/></svg>",
+                          "<svg><rect onclick=\"x\"/></svg>", "<svg><foreignObject/></svg>",
+                          "<!ENTITY e \"x\"><svg/></svg>", "<html></html>"}) {
+    auto r = InlinableSvg(bad, "b.svg");
+    EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << bad;
+    EXPECT_THAT(r.status().message(), ::testing::HasSubstr("b.svg")) << bad;
+  }
+  // Text that reads "on" is not a handler.
+  EXPECT_TRUE(InlinableSvg("<svg><text font-size=\"2\">on</text></svg>", "c.svg").ok());
+}
+
 }  // namespace cosafe::report
