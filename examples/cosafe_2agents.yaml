@@ -5,10 +5,14 @@
 # its own CBF-QP (so baseline and co-safe egos are equally safe); DTW and
 # time of completion against each agent's solo path over 20 random trials.
 #
-# Baseline (Fig. 2.6(a)): one stage of goal reaching only, same evaluation:
-#   --set budget.stages=[{name: goal_reaching, total_steps: 5000000, lambda_progress: 1, use_safety_rewards: false}]
+# Baseline (Fig. 2.6(a)): the ego policy at the end of the goal-reaching
+# stage (evaluation.baseline_stage 0), evaluated on the same trials, also
+# through its CBF-QP (libs/experiment/co_safe_recipe.h).
 # Estimated decay rates (eq. 2.1): --set environment.multi_agent.alpha_source=estimated
-name: co_safe_2_agents
+#
+#   cosafe run examples/cosafe_2agents.yaml                 # full: 10M steps
+#   cosafe run examples/cosafe_2agents.yaml --variant quick # CI budget
+name: cosafe_2agents
 description: Co-safe PPO ego among 2 PD-CBF agents, known alpha, two-stage curriculum.
 seeds: [0]
 
@@ -66,8 +70,11 @@ output:
 
 variants:
   quick:
-    description: CI budget (minutes)
+    description: CI budget (about a minute on one core)
     set:
-      - budget.stages[0].total_steps=100000
-      - budget.stages[1].total_steps=100000
-      - evaluation.episodes=5
+      - name=cosafe_2agents_quick
+      - budget.stages[0].total_steps=2000000
+      - budget.stages[1].total_steps=2000000
+      - algorithm.ppo.policy_hidden=[64, 64]
+      - algorithm.ppo.value_hidden=[64, 64]
+      - evaluation.episodes=20

@@ -607,33 +607,6 @@ void AddTable32(const Experiments& experiments, const Chapter3ReportOptions& opt
 // ---------------------------------------------------------------------------
 // Soft limb
 
-// `bytes` ready to inline, or an error saying why not: an SVG document
-// without active content (the page has no scripts and must stay so).
-absl::StatusOr<std::string> InlineSvg(const std::string& bytes, const std::string& name) {
-  const std::string lower = absl::AsciiStrToLower(bytes);
-  const size_t start = lower.find("<svg");
-  const size_t end = lower.rfind("</svg>");
-  if (start == std::string::npos || end == std::string::npos || end < start) {
-    return absl::InvalidArgumentError(absl::StrCat(name, " is not an SVG document"));
-  }
-  for (const char* bad : {"<script", "javascript:", "<foreignobject", "<iframe", "<!entity"}) {
-    if (lower.find(bad) != std::string::npos) {
-      return absl::InvalidArgumentError(absl::StrCat(name, " contains '", bad, "'"));
-    }
-  }
-  for (size_t i = 0; i + 3 < lower.size(); ++i) {
-    if (!std::isspace(static_cast<unsigned char>(lower[i])) || lower.compare(i + 1, 2, "on") != 0) {
-      continue;
-    }
-    size_t k = i + 3;
-    while (k < lower.size() && std::isalpha(static_cast<unsigned char>(lower[k]))) ++k;
-    while (k < lower.size() && std::isspace(static_cast<unsigned char>(lower[k]))) ++k;
-    if (k > i + 3 && k < lower.size() && lower[k] == '=') {
-      return absl::InvalidArgumentError(absl::StrCat(name, " has an event handler attribute"));
-    }
-  }
-  return bytes.substr(start, end + 6 - start);
-}
 
 // One soft-limb run's stored artifacts and trajectories, read once.
 struct LimbRunData {
@@ -928,7 +901,7 @@ absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& exp
         const std::string& run_id = runs[i].run.run_id;
         absl::StatusOr<store::Artifact> a = reader.GetArtifact(run_id, artifact);
         absl::StatusOr<std::string> svg =
-            a.ok() ? InlineSvg(a->bytes, artifact) : absl::StatusOr<std::string>(a.status());
+            a.ok() ? report::InlinableSvg(a->bytes, artifact) : absl::StatusOr<std::string>(a.status());
         if (!svg.ok()) {
           out.html.AddNote(absl::StrCat("Artifact ", artifact, " of run ", run_id,
                                         " not shown: ", svg.status().message()));

@@ -7,11 +7,12 @@
 //   cosafe metrics RUN [--key K ...] [--csv] [--db PATH | --server HOST:PORT]
 //   cosafe compare RUN RUN... [--key K ...] [--db PATH | --server HOST:PORT]
 //   cosafe report RUN -o DIR [--db PATH | --server HOST:PORT]
-//   cosafe report --chapter 3 -o DIR [--db PATH | --server HOST:PORT]
+//   cosafe report --chapter 2|3 -o DIR [--db PATH | --server HOST:PORT]
 //
 // This file only parses and dispatches: the query commands live in
 // query_commands.{h,cc}, `run` in run_command.{h,cc}, `report` in
-// report_command.{h,cc} (--chapter 3: chapter3_report.{h,cc}). Query
+// report_command.{h,cc} (--chapter 2: chapter2_report.{h,cc}, --chapter 3:
+// chapter3_report.{h,cc}). Query
 // commands open the database read-only and never create it, or, with
 // --server, read a remote metrics store (cosafe-metrics-store) through
 // the same MetricsReader, so the output is the same. Errors go to stderr
@@ -26,6 +27,7 @@
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "clients/cli/chapter2_report.h"
 #include "clients/cli/chapter3_report.h"
 #include "clients/cli/query_commands.h"
 #include "clients/cli/remote_commands.h"
@@ -168,12 +170,14 @@ int Main(int argc, char** argv) {
   std::string report_dir;
   int report_chapter = 0;  // 0 = one run's report
   CLI::App* report = app.add_subcommand(
-      "report", "Write a run's HTML report, or with --chapter 3 the thesis's chapter 3 results");
+      "report",
+      "Write a run's HTML report, or with --chapter 2|3 the thesis's chapter 2 or 3 results");
   report->add_option("RUN", report_run,
                      "Run id or a unique prefix (>= 6 characters); not with --chapter");
   report->add_option("--chapter", report_chapter,
-                     "Thesis chapter: 3 = Tables 3.1-3.2, Figs. 3.5, 3.7-3.8 over every run")
-      ->check(CLI::IsMember({3}));
+                     "Thesis chapter over every run: 2 = co-safe DTW/ToC tables, Figs. 2.6-2.10; "
+                     "3 = Tables 3.1-3.2, Figs. 3.5, 3.7-3.8")
+      ->check(CLI::IsMember({2, 3}));
   report->add_option("-o,--out", report_dir, "Output directory")->required();
   AddSourceOptions(report, &db, &server);
 
@@ -227,14 +231,16 @@ int Main(int argc, char** argv) {
           absl::StrCat("report: RUN ('", report_run, "') and --chapter are exclusive")));
     }
     return Query(db, server, [&](services::MetricsReader& s) -> absl::Status {
-      COSAFE_ASSIGN_OR_RETURN(const std::string index, WriteChapter3Report(s, report_dir));
+      COSAFE_ASSIGN_OR_RETURN(const std::string index,
+                              report_chapter == 2 ? WriteChapter2Report(s, report_dir)
+                                                  : WriteChapter3Report(s, report_dir));
       std::cout << index << "\n";
       return absl::OkStatus();
     });
   }
   if (*report) {
     if (report_run.empty()) {
-      return ExitCodeFor(absl::InvalidArgumentError("report: RUN is required (or --chapter 3)"));
+      return ExitCodeFor(absl::InvalidArgumentError("report: RUN is required (or --chapter 2|3)"));
     }
     return Query(db, server, [&](services::MetricsReader& s) -> absl::Status {
       COSAFE_ASSIGN_OR_RETURN(const std::string run_id, ResolveRunId(s, report_run));

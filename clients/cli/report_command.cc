@@ -15,9 +15,12 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "clients/cli/chapter2_report.h"
 #include "libs/core/status.h"
 #include "libs/report/charts.h"
+#include "libs/report/co_safe_figures.h"
 #include "libs/report/contour.h"
+#include "libs/report/svg.h"
 #include "libs/report/csv.h"
 #include "libs/report/grid.h"
 #include "libs/report/html.h"
@@ -55,6 +58,10 @@ constexpr const char* kGoalColour = "#39ff14";
 constexpr const char* kValueGridArtifact = "value_grid.csv";
 constexpr const char* kBoxGridArtifacts[] = {"value_grid_box.csv", "value_box_grid.csv"};
 constexpr const char* kAlg1Artifact = "alg1_trials.csv";
+constexpr const char* kCoSafeAnimationArtifact = "animation_co_safe.svg";
+// Metric prefixes the co-safe section shows (services/learner/co_safe_run.h).
+constexpr const char* kCoSafePrefixes[] = {"cosafe/", "stage/", "time/train_seconds",
+                                           "time/eval_seconds", "env/num_agents"};
 
 // Policies and stats of eval/<policy>/<stat> in the order of the table;
 // unknown ones follow alphabetically.
@@ -362,6 +369,7 @@ class RunReport {
     COSAFE_ASSIGN_OR_RETURN(std::vector<store::ArtifactInfo> artifacts,
                             store_.ListArtifacts(run_.run_id));
     for (const store::ArtifactInfo& a : artifacts) artifacts_.emplace(a.name, a);
+    COSAFE_ASSIGN_OR_RETURN(trajectories_, store_.GetTrajectories(run_.run_id));
 
     builder_.SetSubtitle(absl::StrCat("experiment ", run_.experiment_name, " \xC2\xB7 run ",
                                       run_.run_id, " \xC2\xB7 ",
@@ -370,6 +378,7 @@ class RunReport {
     COSAFE_RETURN_IF_ERROR(AddRun());
     AddSummary();
     COSAFE_RETURN_IF_ERROR(AddEvaluation());
+    COSAFE_RETURN_IF_ERROR(AddCoSafe());
     COSAFE_RETURN_IF_ERROR(AddTraining());
     COSAFE_RETURN_IF_ERROR(AddAgent("task/", "Task agent"));
     COSAFE_RETURN_IF_ERROR(AddAgent("safety/", "Safety agent"));
@@ -526,6 +535,252 @@ class RunReport {
                                        absl::StrCat("Evaluation ", stat, " per policy.")));
     }
     return absl::OkStatus();
+  }
+
+  // ---------------------------------------------------------------------------
+  // Co-safe evaluation (thesis §2.5; services/learner/co_safe_run.h's keys).
+
+  static std::string MeanStdCell(double mean, double std, int digits) {
+    if (!std::isfinite(mean)) return "";
+    char buf[96];
+    if (std::isfinite(std)) {
+      std::snprintf(buf, sizeof buf, "%.*f \xC2\xB1 %.*f", digits, mean, digits, std);
+    } else {
+      std::snprintf(buf, sizeof buf, "%.*f", digits, mean);
+    }
+    return buf;
+  }
+  static std::string Fixed(double v, int digits) {
+    if (!std::isfinite(v)) return "";
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+    return buf;
+  }
+
+  // A stored SVG artifact embedded (vetted), or a note; false when absent.
+  bool EmbedSvgArtifact(const std::string& name, const std::string& caption) {
+    std::optional<std::string> bytes = ReadArtifact(name);
+    if (!bytes.has_value()) return false;
+    absl::StatusOr<std::string> svg = report::InlinableSvg(*bytes, name);
+    if (!svg.ok()) {
+      builder_.AddNote(absl::StrCat("Artifact ", name, " not shown: ", svg.status().message()));
+      return true;
+    }
+    builder_.AddFigure(*svg, absl::StrCat(caption, " (artifact ", name, ")."));
+    return true;
+  }
+
+  absl::Status AddCoSafe() {
+    std::map<std::string, double> latest;
+    for (const auto& [key, series] : metrics_) {
+      if (series.size() > 0) latest[key] = series.values.back();
+    }
+    bool has_paths = false;
+    for (const store::Trajectory& t : trajectories_) {
+      has_paths = has_paths || absl::StartsWith(t.name, "co_safe/");
+    }
+    if (latest.count("cosafe/co_safe/total_dtw_mean") == 0 && !has_paths) {
+      return absl::OkStatus();
+    }
+    for (const auto& [key, value] : latest) {
+      for (const char* prefix : kCoSafePrefixes) {
+        if (absl::StartsWith(key, prefix)) used_.insert(key);
+      }
+    }
+    const CoSafeRunResult r = CoSafeResultFromMetrics(latest);
+    builder_.BeginSection(
+        "Co-safe evaluation (thesis \xC2\xA7"
+        "2.5)");
+    builder_.AddParagraph(
+        "The baseline ego (trained for goal reaching only) and the co-safe ego (with its "
+        "neighbours' CBF information), both filtered by the ego's own CBF-QP, on the same random "
+        "trials; DTW of each agent's path against its path alone, time of completion (ToC), "
+        "totals summed over agents.");
+    if (r.baseline.present || r.co_safe.present) {
+      Table totals;
+      totals.caption = "Totals over agents, mean \xC2\xB1 std over the trials";
+      totals.columns = {"ego",
+                        "total DTW [m]",
+                        "total ToC [s]",
+                        "success rate",
+                        "collision events",
+                        "min separation [m]",
+                        "min margin, larger D_s [m]",
+                        "min margin, smaller D_s [m]",
+                        "trials"};
+      for (const auto& [label, v] :
+           {std::pair<const char*, const CoSafeVariantResult*>{"baseline", &r.baseline},
+            {"co-safe", &r.co_safe}}) {
+        if (!v->present) continue;
+        totals.rows.push_back({label, MeanStdCell(v->total_dtw_mean, v->total_dtw_std, 2),
+                               MeanStdCell(v->total_toc_s_mean, v->total_toc_s_std, 2),
+                               Fixed(v->success_rate, 3), Fixed(v->collision_events, 0),
+                               Fixed(v->min_separation, 3), Fixed(v->min_margin, 3),
+                               Fixed(v->min_margin_both, 3), Fixed(v->trials, 0)});
+      }
+      if (r.baseline.present && r.co_safe.present) {
+        totals.rows.push_back({"change (measured)", ChangeText(r.dtw_reduction_percent),
+                               ChangeText(r.toc_reduction_percent)});
+        if (std::optional<CoSafeThesisReduction> t = ThesisReduction(r.num_agents)) {
+          totals.rows.push_back(
+              {absl::StrCat("thesis (", r.num_agents, " agents, ", t->figure, ")"),
+               ChangeText(t->dtw_percent), ChangeText(t->toc_percent)});
+        } else {
+          totals.rows.push_back({absl::StrCat("thesis (", r.num_agents, " agents)"),
+                                 "beyond the thesis", "beyond the thesis"});
+        }
+      }
+      builder_.AddTable(std::move(totals));
+
+      const size_t n = std::max(r.baseline.agent_dtw.size(), r.co_safe.agent_dtw.size());
+      if (n > 0) {
+        auto at = [](const std::vector<double>& v, size_t i) {
+          return i < v.size() ? v[i] : std::numeric_limits<double>::quiet_NaN();
+        };
+        auto change = [](double b, double c) {
+          return ChangeText(std::isfinite(b) && b != 0 && std::isfinite(c) ? 100 * (b - c) / b
+                                                                           : std::nan(""));
+        };
+        Table agents;
+        agents.caption = "Per agent, means over the trials (agent 0 is the ego)";
+        agents.columns = {"agent",      "DTW baseline [m]", "DTW co-safe [m]",
+                          "DTW change", "ToC baseline [s]", "ToC co-safe [s]",
+                          "ToC change"};
+        for (size_t i = 0; i < n; ++i) {
+          const double bd = at(r.baseline.agent_dtw, i), cd = at(r.co_safe.agent_dtw, i);
+          const double bt = at(r.baseline.agent_toc_s, i), ct = at(r.co_safe.agent_toc_s, i);
+          agents.rows.push_back({i == 0 ? "0 (ego)" : absl::StrCat(i), Fixed(bd, 2), Fixed(cd, 2),
+                                 change(bd, cd), Fixed(bt, 2), Fixed(ct, 2), change(bt, ct)});
+        }
+        builder_.AddTable(std::move(agents));
+      }
+    }
+    AddCoSafeStages(latest, r);
+
+    // Trial 0's fields, rebuilt from the trajectories (else the artifacts).
+    const double field = CoSafeFieldSize(params_);
+    const double dt = CoSafeDt(params_);
+    std::vector<std::string> fields;
+    std::optional<report::CoSafeTrajectoryFigure> co_safe_field;
+    for (const char* v : {"baseline", "co_safe"}) {
+      absl::StatusOr<std::optional<report::CoSafeTrajectoryFigure>> f =
+          CoSafeTrialFigure(trajectories_, v, 0, field, dt);
+      if (!f.ok()) {
+        builder_.AddNote(absl::StrCat("Trial 0 (", v, ") not drawn: ", f.status().message()));
+        continue;
+      }
+      if (!f->has_value()) continue;
+      (*f)->title =
+          std::string(v) == "baseline" ? "(a) Baseline ego, trial 0" : "(b) Co-safe ego, trial 0";
+      COSAFE_ASSIGN_OR_RETURN(std::string svg, report::RenderCoSafeTrajectories(**f));
+      fields.push_back(std::move(svg));
+      if (std::string(v) == "co_safe") co_safe_field = **f;
+    }
+    if (!fields.empty()) {
+      cosafe_shown_ = true;
+      builder_.AddFigureGroup(
+          std::move(fields),
+          "Trial 0 rebuilt from the stored trajectories (co_safe/scenario, co_safe/<v>/joint, "
+          "co_safe/<v>/solo/<i>): each agent's path with the others present (the ego blue), "
+          "dashed green its path alone, hollow circles the starts, crosses the goals, circles of "
+          "radius D_s at a few instants (thesis Figs. 2.6, 2.7, 2.9).");
+    } else {
+      EmbedSvgArtifact("fig_trajectories_baseline.svg", "Baseline ego, trial 0");
+      EmbedSvgArtifact("fig_trajectories_co_safe.svg", "Co-safe ego, trial 0");
+    }
+
+    // Per-agent bars (Figs. 2.8, 2.10).
+    if (r.baseline.present && r.co_safe.present) {
+      std::vector<std::string> bars;
+      const size_t n = std::min(r.baseline.agent_dtw.size(), r.co_safe.agent_dtw.size());
+      bool finite = n > 0;
+      for (size_t i = 0; i < n; ++i) {
+        finite = finite && std::isfinite(r.baseline.agent_dtw[i]) &&
+                 std::isfinite(r.co_safe.agent_dtw[i]) &&
+                 std::isfinite(r.baseline.agent_toc_s[i]) &&
+                 std::isfinite(r.co_safe.agent_toc_s[i]);
+      }
+      if (finite) {
+        auto cut = [n](std::vector<double> v) {
+          v.resize(n);
+          return v;
+        };
+        COSAFE_ASSIGN_OR_RETURN(
+            std::string dtw,
+            report::RenderCoSafeBars(CoSafeBars(
+                "dtw", "(a) DTW per agent", cut(r.baseline.agent_dtw), cut(r.co_safe.agent_dtw))));
+        COSAFE_ASSIGN_OR_RETURN(std::string toc,
+                                report::RenderCoSafeBars(CoSafeBars(
+                                    "toc", "(b) Time of completion per agent",
+                                    cut(r.baseline.agent_toc_s), cut(r.co_safe.agent_toc_s))));
+        bars = {std::move(dtw), std::move(toc)};
+        builder_.AddFigureGroup(std::move(bars),
+                                "Mean (a) DTW and (b) time of completion per agent and in total "
+                                "over the trials, baseline against co-safe, with the change "
+                                "above each group (thesis Figs. 2.8, 2.10).");
+      }
+    }
+
+    // The animation of trial 0 (co-safe ego).
+    if (co_safe_field.has_value()) {
+      co_safe_field->title = "Co-safe ego, trial 0 (animated)";
+      COSAFE_ASSIGN_OR_RETURN(std::string svg,
+                              report::RenderCoSafeAnimation(*co_safe_field, dt, 2));
+      builder_.AddFigure(std::move(svg),
+                         "Animation of trial 0 with the co-safe ego, rebuilt from the stored "
+                         "trajectories: every agent and its D_s circle move along its joint path "
+                         "in real time, looping.");
+    } else {
+      EmbedSvgArtifact(kCoSafeAnimationArtifact, "Animation of trial 0 with the co-safe ego");
+    }
+    return absl::OkStatus();
+  }
+
+  // The curriculum's stages (stage/<k>/...) and the timings.
+  void AddCoSafeStages(const std::map<std::string, double>& latest, const CoSafeRunResult& r) {
+    Table stages;
+    stages.caption = "Training curriculum: per stage (train/<stage>/* curves under Training)";
+    stages.columns = {"stage",
+                      "name",
+                      "steps",
+                      "seconds",
+                      "final mean return",
+                      "final success rate",
+                      "final unsafe rate"};
+    for (int k = 0;; ++k) {
+      const std::string p = absl::StrCat("stage/", k, "/");
+      auto get = [&](const char* stat) {
+        auto it = latest.find(p + stat);
+        return it == latest.end() ? std::numeric_limits<double>::quiet_NaN() : it->second;
+      };
+      const bool any = latest.count(p + "steps") || latest.count(p + "final_mean_return") ||
+                       latest.count(p + "seconds");
+      if (!any) break;
+      std::string name;
+      for (const std::string& key : {absl::StrCat("budget.stages[", k, "].name"),
+                                     absl::StrCat("budget.stages.", k, ".name")}) {
+        auto it = params_.find(key);
+        if (it != params_.end()) name = it->second;
+      }
+      stages.rows.push_back({absl::StrCat(k), name, Fixed(get("steps"), 0),
+                             Fixed(get("seconds"), 1), Fixed(get("final_mean_return"), 3),
+                             Fixed(get("final_success_rate"), 3),
+                             Fixed(get("final_unsafe_rate"), 3)});
+    }
+    if (!stages.rows.empty()) builder_.AddTable(std::move(stages));
+    report::KeyValues timings;
+    if (std::isfinite(r.train_seconds)) {
+      timings.emplace_back(
+          "training (time/train_seconds)",
+          FormatDuration(static_cast<int64_t>(std::llround(1000 * r.train_seconds))));
+    }
+    if (std::isfinite(r.eval_seconds)) {
+      timings.emplace_back(
+          "evaluation (time/eval_seconds)",
+          FormatDuration(static_cast<int64_t>(std::llround(1000 * r.eval_seconds))));
+    }
+    if (r.num_agents > 0) timings.emplace_back("agents", absl::StrCat(r.num_agents));
+    if (!timings.empty()) builder_.AddKeyValues("Co-safe run", std::move(timings));
   }
 
   absl::Status AddTraining() {
@@ -860,8 +1115,7 @@ class RunReport {
   }
 
   absl::Status AddTrajectories() {
-    COSAFE_ASSIGN_OR_RETURN(std::vector<store::Trajectory> all,
-                            store_.GetTrajectories(run_.run_id));
+    const std::vector<store::Trajectory>& all = trajectories_;
     // Grouped by the name up to its last '/', ordered by the numeric leaf
     // ("eval/filtered/2" before ".../10"), then the episode.
     struct Entry {
@@ -872,6 +1126,8 @@ class RunReport {
     std::map<std::string, std::vector<Entry>> all_groups;
     for (const store::Trajectory& tr : all) {
       if (tr.frame_dim < 2 || tr.frame_count() == 0) continue;
+      // Drawn as fields by the co-safe section.
+      if (cosafe_shown_ && absl::StartsWith(tr.name, "co_safe/")) continue;
       const size_t slash = tr.name.rfind('/');
       Entry e{&tr, slash == std::string::npos ? tr.name : tr.name.substr(slash + 1),
               std::numeric_limits<double>::infinity()};
@@ -992,6 +1248,8 @@ class RunReport {
   std::set<std::string> used_;  // metric keys shown in a section
   std::map<std::string, std::string> params_;
   std::map<std::string, store::ArtifactInfo> artifacts_;
+  std::vector<store::Trajectory> trajectories_;
+  bool cosafe_shown_ = false;  // the co-safe section drew the co_safe/* trajectories
   std::vector<std::string> notes_;  // unreadable artifacts, shown once
   std::optional<Box> box_known_;          // from the value grids, for trajectories
   std::optional<Grid2D> analytic_grid_;   // analytic_safe indicator, for trajectories

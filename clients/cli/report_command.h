@@ -28,6 +28,16 @@
 //   prefix with up to max_trajectories paths;
 // - training episodes: return per episode and the violation rate over a
 //   sliding window.
+// - a co-safe run (thesis ch. 2; the keys of services/learner/co_safe_run.h):
+//   section "Co-safe evaluation (thesis §2.5)" with the totals of baseline
+//   and co-safe ego (cosafe/<v>/*), the measured change beside the thesis's
+//   (2 and 4 agents), per-agent DTW and ToC, the curriculum's stages
+//   (stage/<k>/*) and timings; trial 0's fields rebuilt from the
+//   trajectories co_safe/scenario, co_safe/<v>/joint, co_safe/<v>/solo/<i>
+//   (else the artifacts fig_trajectories_<v>.svg), the per-agent bars and
+//   the animation (rebuilt, else the artifact animation_co_safe.svg, vetted).
+//   The co_safe/* trajectories are then left out of the generic plots; the
+//   per-stage curves train/<stage>/* are under "Training".
 #pragma once
 
 #include <string>

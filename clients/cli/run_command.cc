@@ -4,11 +4,14 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "clients/cli/chapter2_report.h"
 #include "clients/cli/progress_bar.h"
 #include "clients/cli/report_command.h"
 #include "clients/cli/table.h"
@@ -34,8 +37,72 @@ double Latest(store::MetricsStore& store, const std::string& run_id, const std::
 
 std::string Cell(double v) { return std::isnan(v) ? "-" : FormatValue(v); }
 
-// The results table: one row per evaluated policy.
+std::string Mean(double mean) { return std::isfinite(mean) ? FormatValue(mean) : "-"; }
+
+// A change in per cent in ASCII for the terminal: "-64.1 %" for a reduction.
+std::string AsciiChange(double reduction_percent) {
+  if (!std::isfinite(reduction_percent)) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%+.1f %%", -reduction_percent);
+  return buf;
+}
+
+// A co-safe run (thesis ch. 2): baseline against co-safe ego, totals over
+// agents (mean +- std over the trials), then the reductions beside the
+// thesis's figures.
+void PrintCoSafeResults(const std::map<std::string, double>& latest) {
+  const CoSafeRunResult r = CoSafeResultFromMetrics(latest);
+  Table table({"ego", "total DTW (m)", "+-", "total ToC (s)", "+-", "success", "collisions",
+               "min separation (m)"});
+  for (size_t c = 1; c < 8; ++c) table.SetAlign(c, Align::kRight);
+  for (const auto& [label, v] :
+       {std::pair<const char*, const CoSafeVariantResult*>{"baseline", &r.baseline},
+        {"co-safe", &r.co_safe}}) {
+    if (!v->present) continue;
+    table.AddRow({label, Mean(v->total_dtw_mean), Mean(v->total_dtw_std), Mean(v->total_toc_s_mean),
+                  Mean(v->total_toc_s_std), FormatPercent(v->success_rate),
+                  Cell(v->collision_events), Cell(v->min_separation)});
+  }
+  std::printf("%s", table.Render().c_str());
+  if (r.baseline.present) {
+    std::string line = absl::StrCat("total DTW ", AsciiChange(r.dtw_reduction_percent),
+                                    ", total ToC ", AsciiChange(r.toc_reduction_percent));
+    if (std::optional<CoSafeThesisReduction> t = ThesisReduction(r.num_agents)) {
+      absl::StrAppend(&line, " (thesis, ", r.num_agents, " agents, ", t->figure, ": DTW ",
+                      AsciiChange(t->dtw_percent), ", ToC ", AsciiChange(t->toc_percent), ")");
+    } else if (r.num_agents > 0) {
+      absl::StrAppend(&line, " (", r.num_agents,
+                      " agents: beyond the thesis, which reports 2 and 4)");
+    }
+    std::printf("%s\n", line.c_str());
+  }
+  std::vector<std::pair<std::string, std::string>> facts;
+  if (std::isfinite(r.co_safe.trials)) facts.emplace_back("trials", Cell(r.co_safe.trials));
+  if (std::isfinite(r.train_seconds)) {
+    facts.emplace_back("training time", absl::StrCat(FormatValue(r.train_seconds), " s"));
+  }
+  if (std::isfinite(r.eval_seconds)) {
+    facts.emplace_back("evaluation time", absl::StrCat(FormatValue(r.eval_seconds), " s"));
+  }
+  if (!facts.empty()) std::printf("%s", RenderKeyValues(facts).c_str());
+}
+
+// The results table: one row per evaluated policy (the co-safe table for a
+// co-safe run).
 void PrintResults(store::MetricsStore& store, const std::string& run_id) {
+  {
+    std::map<std::string, double> latest;
+    if (auto series = store.QueryRunMetrics(run_id); series.ok()) {
+      for (const store::MetricSeries& m : *series) {
+        if (m.size() > 0) latest[m.key] = m.values.back();
+      }
+    }
+    auto tags = store.GetTags(run_id);
+    if (IsCoSafeRun(tags.ok() ? *tags : std::map<std::string, std::string>{}, latest)) {
+      PrintCoSafeResults(latest);
+      return;
+    }
+  }
   Table table({"policy", "safety rate", "return", "+-", "success", "interventions"});
   for (size_t c = 1; c < 6; ++c) table.SetAlign(c, Align::kRight);
   struct Row {

@@ -8,7 +8,11 @@
 // only then is the database opened (created with its directory when absent)
 // and the run started. While it runs, a progress bar shows the phase, steps,
 // steps/s, mean training return, safety rate and ETA; at the end a results
-// table, the run id and the report path are printed.
+// table, the run id and the report path are printed. For a co-safe run (tag
+// recipe=co_safe or the metric cosafe/co_safe/total_dtw_mean) the table has
+// rows baseline / co-safe (total DTW and ToC, mean +- std over the trials,
+// success rate, collisions, minimum separation) and a line with the total
+// DTW and ToC changes beside the thesis's (2 and 4 agents, §2.5.2).
 #pragma once
 
 #include <string>

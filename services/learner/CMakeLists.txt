@@ -4,7 +4,7 @@ if(NOT TARGET cosafe::service_common)
   return()
 endif()
 cosafe_library(learner_service
-  SOURCES learner_service.cc transition_joiner.cc limb_evaluation.cc
+  SOURCES learner_service.cc transition_joiner.cc limb_evaluation.cc co_safe_run.cc
   DEPS cosafe::experiment cosafe::report cosafe::transport cosafe::store cosafe::rl cosafe::nn cosafe::core
        cosafe::service_common cosafe::proto absl::status absl::statusor absl::synchronization
        absl::time)

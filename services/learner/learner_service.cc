@@ -20,13 +20,16 @@
 #include "libs/rl/evaluate.h"
 #include "libs/rl/off_policy.h"
 #include "libs/core/random.h"
+#include "libs/experiment/co_safe_spec.h"
 #include "libs/experiment/q_filter_spec.h"
 #include "libs/experiment/spec_convert.h"
 #include "libs/experiment/spec_validate.h"
 #include "libs/nn/checkpoint.h"
 #include "libs/sim/vec_env.h"
 #include "services/common/policy_loader.h"
+#include "services/learner/co_safe_run.h"
 #include "services/learner/limb_evaluation.h"
+#include "services/learner/point_buffer.h"
 #include "services/learner/transition_joiner.h"
 
 namespace cosafe::services {
@@ -39,25 +42,6 @@ double SecondsSince(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-int64_t NowMs() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
-// Metric points of one step, skipping non-finite values (a mean over no
-// episode yet is NaN: not a measurement).
-class PointBuffer {
- public:
-  void Add(std::string key, int64_t step, double value) {
-    if (!std::isfinite(value)) return;
-    points_.push_back({std::move(key), step, NowMs(), value});
-  }
-  std::vector<store::MetricPoint> Take() { return std::move(points_); }
-
- private:
-  std::vector<store::MetricPoint> points_;
-};
 
 absl::StatusOr<transport::PolicyUpdate> MakePolicyUpdate(const rl::Algorithm& agent,
                                                         const std::string& run_id,
@@ -289,6 +273,15 @@ void LearnerService::SetProgressCallback(ProgressCallback callback) {
 absl::StatusOr<int64_t> LearnerService::CheckSpec(const v1::ExperimentSpec& spec) {
   COSAFE_RETURN_IF_ERROR(experiment::ValidateSpec(spec));
   int64_t total = 0;
+  if (experiment::IsCoSafeRecipeSpec(spec)) {
+    for (uint64_t seed : experiment::RunSeeds(spec)) {
+      COSAFE_ASSIGN_OR_RETURN(const experiment::CoSafeRecipeOptions o,
+                              experiment::ToCoSafeRecipeOptions(spec, seed));
+      total = 0;
+      for (const experiment::CoSafeStage& stage : o.stages) total += stage.total_steps;
+    }
+    return total;
+  }
   if (experiment::IsQFilterRecipeSpec(spec)) {
     for (uint64_t seed : experiment::RunSeeds(spec)) {
       COSAFE_ASSIGN_OR_RETURN(const experiment::QFilterRecipeOptions o,
@@ -341,7 +334,9 @@ absl::StatusOr<std::vector<std::string>> LearnerService::Submit(const v1::Experi
                             metrics_->CreateRun(spec.name(), run_name, spec_text, seeds[k]));
     COSAFE_RETURN_IF_ERROR(metrics_->LogParams(run_id, params));
     COSAFE_RETURN_IF_ERROR(metrics_->SetTags(
-        run_id, {{"recipe", experiment::IsQFilterRecipeSpec(spec) ? "q_filter" : "off_policy"},
+        run_id, {{"recipe", experiment::IsCoSafeRecipeSpec(spec)     ? "co_safe"
+                            : experiment::IsQFilterRecipeSpec(spec) ? "q_filter"
+                                                                    : "off_policy"},
                  {"seed", absl::StrCat(seeds[k])}}));
     auto run = std::make_shared<Run>();
     run->run_id = run_id;
@@ -446,7 +441,53 @@ void LearnerService::WorkerLoop() {
 }
 
 absl::Status LearnerService::Execute(Run& run) {
+  if (experiment::IsCoSafeRecipeSpec(run.spec)) return ExecuteCoSafe(run);
   return experiment::IsQFilterRecipeSpec(run.spec) ? ExecuteQFilter(run) : ExecuteOffPolicy(run);
+}
+
+absl::Status LearnerService::ExecuteCoSafe(Run& run) {
+  const Clock::time_point start = Clock::now();
+  const std::string& run_id = run.run_id;
+  COSAFE_ASSIGN_OR_RETURN(experiment::CoSafeRecipeOptions opts,
+                          experiment::ToCoSafeRecipeOptions(run.spec, run.seed));
+  opts.progress_every_steps = options_.metrics_every_steps;
+  absl::Status log_status;
+  const auto on_progress = [&](const experiment::CoSafeProgress& c) {
+    RunProgress p;
+    p.run_id = run_id;
+    p.phase = c.phase == "train" ? absl::StrCat("train/", c.stage_name) : c.phase;
+    p.steps = c.steps;
+    p.total_steps = c.total_steps;
+    p.episodes = c.episodes;
+    p.mean_return = c.mean_return;
+    p.safety_rate = 1.0 - c.unsafe_rate;
+    p.steps_per_second = c.steps_per_second;
+    p.elapsed_seconds = SecondsSince(start);
+    p.eta_seconds = c.steps_per_second > 0.0
+                        ? static_cast<double>(c.total_steps - c.steps) / c.steps_per_second
+                        : std::numeric_limits<double>::quiet_NaN();
+    if (c.phase == "train" && log_status.ok()) {
+      PointBuffer points;
+      const std::string stage = absl::StrCat("train/", c.stage_name, "/");
+      points.Add(stage + "mean_return", c.steps, c.mean_return);
+      points.Add(stage + "success_rate", c.steps, c.success_rate);
+      points.Add("train/mean_return", c.steps, c.mean_return);
+      points.Add("train/success_rate", c.steps, c.success_rate);
+      points.Add("train/safety_rate", c.steps, 1.0 - c.unsafe_rate);
+      points.Add("train/mean_length", c.steps, c.mean_length);
+      points.Add("train/episodes", c.steps, static_cast<double>(c.episodes));
+      points.Add("train/steps_per_second", c.steps, c.steps_per_second);
+      points.Add("train/stage", c.steps, c.stage);
+      for (const rl::Metric& m : c.metrics) points.Add("ppo/" + m.name, c.steps, m.value);
+      log_status = metrics_->LogMetricsAsync(run_id, points.Take());
+    }
+    Report(run, p);
+    return !run.cancel.load();
+  };
+  COSAFE_ASSIGN_OR_RETURN(const experiment::CoSafeRecipeResult result,
+                          experiment::RunCoSafeRecipe(opts, on_progress));
+  COSAFE_RETURN_IF_ERROR(log_status);
+  return StoreCoSafeResult(*metrics_, run_id, opts, result, options_.eval_trajectories);
 }
 
 absl::Status LearnerService::ExecuteOffPolicy(Run& run) {

@@ -166,6 +166,7 @@ class LearnerService final : public Service {
   void WorkerLoop();
   absl::Status Execute(Run& run);
   absl::Status ExecuteQFilter(Run& run);
+  absl::Status ExecuteCoSafe(Run& run);
   absl::Status ExecuteOffPolicy(Run& run);
   void Report(Run& run, const RunProgress& progress);
 

@@ -24,6 +24,14 @@ if(TARGET cosafe)
   target_compile_definitions(system_chapter3_quick_system_test PRIVATE
     COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BINARY="$<TARGET_FILE:cosafe>")
   add_dependencies(system_chapter3_quick_system_test cosafe)
+  # Chapter 2: the 2-agent co-safe experiment's quick variant.
+  cosafe_test(system_chapter2_quick_system_test
+    SOURCES chapter2_quick_system_test.cc
+    DEPS cosafe::store cosafe::core
+    LABELS system TIMEOUT 900)
+  target_compile_definitions(system_chapter2_quick_system_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(system_chapter2_quick_system_test cosafe)
   cosafe_test(system_cosafe_run_system_test
     SOURCES cosafe_run_system_test.cc
     DEPS cosafe::store cosafe::core

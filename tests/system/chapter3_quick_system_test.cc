@@ -29,29 +29,16 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/store/metrics_store.h"
+#include "tests/support/run_command.h"
 
 namespace {
 
 using ::testing::HasSubstr;
 
-struct Result {
-  int exit_code = -1;
-  std::string output;
-};
+using Result = cosafe::testing::CommandResult;
 
 Result RunCommand(const std::string& command) {
-  Result r;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return r;
-  std::array<char, 4096> buf{};
-  size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) {
-    r.output.append(buf.data(), n);
-    std::fwrite(buf.data(), 1, n, stderr);  // progress lines as they come
-  }
-  const int status = pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return cosafe::testing::RunCommand(command, /*echo=*/true);  // progress lines as they come
 }
 
 std::string ReadFile(const std::filesystem::path& p) {

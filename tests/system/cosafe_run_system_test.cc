@@ -13,27 +13,16 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/store/metrics_store.h"
+#include "tests/support/run_command.h"
 
 namespace {
 
 using ::testing::HasSubstr;
 
-struct Result {
-  int exit_code = -1;
-  std::string output;  // stdout and stderr
-};
+using Result = cosafe::testing::CommandResult;
 
 Result RunCosafe(const std::string& args) {
-  const std::string command = std::string(COSAFE_BINARY) + " " + args + " 2>&1";
-  Result r;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return r;
-  std::array<char, 4096> buf{};
-  size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) r.output.append(buf.data(), n);
-  const int status = pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return cosafe::testing::RunCommand(std::string(COSAFE_BINARY) + " " + args);
 }
 
 TEST(CosafeRunSystemTest, QuickVariantRunsAndTheQueryCommandsSeeIt) {

@@ -36,3 +36,16 @@ if(TARGET cosafe::chapter3_report)
     add_dependencies(clients_cli_chapter3_report_test cosafe)
   endif()
 endif()
+
+# `cosafe report --chapter 2`: the thesis's ch. 2 tables and figures from a
+# store of hand-made co-safe runs (and the CLI flag path when built).
+if(TARGET cosafe::chapter2_report)
+  cosafe_test(clients_cli_chapter2_report_test SOURCES chapter2_report_test.cc
+    DEPS cosafe::chapter2_report cosafe::report_command cosafe::store cosafe::core
+    LABELS unit TIMEOUT 120)
+  if(TARGET cosafe)
+    target_compile_definitions(clients_cli_chapter2_report_test PRIVATE
+      COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>")
+    add_dependencies(clients_cli_chapter2_report_test cosafe)
+  endif()
+endif()

@@ -562,7 +562,7 @@ TEST_F(Chapter3ReportTest, CliChapterFlag) {
                                       db_path(), "'")),
             2);
   EXPECT_THAT(ReadFile(dir_.File("err.txt")), HasSubstr("exclusive"));
-  EXPECT_EQ(RunCli(dir_, absl::StrCat("report --chapter 2 -o '", out, "' --db '", db_path(), "'")),
+  EXPECT_EQ(RunCli(dir_, absl::StrCat("report --chapter 4 -o '", out, "' --db '", db_path(), "'")),
             2);
 #endif
 }

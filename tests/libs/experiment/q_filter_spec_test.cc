@@ -73,7 +73,7 @@ TEST(QFilterSpecTest, SetFieldsOverrideAndFixedEps2SkipsTheSearch) {
 }
 
 TEST(QFilterSpecTest, OtherExperimentsAreNotTheRecipe) {
-  auto loaded = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/co_safe_2_agents.yaml");
+  auto loaded = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/cosafe_2agents.yaml");
   ASSERT_TRUE(loaded.ok()) << loaded.status();
   EXPECT_FALSE(IsQFilterRecipeSpec(loaded->spec));
   EXPECT_THAT(ToQFilterRecipeOptions(loaded->spec, 0).status().message(),

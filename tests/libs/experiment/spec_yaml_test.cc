@@ -54,7 +54,7 @@ TEST(SpecYamlTest, EveryExampleLoadsAndValidates) {
   }
   EXPECT_THAT(names, ::testing::IsSupersetOf({"quickstart.yaml", "dubins_table_3_1_filtered.yaml", "dubins_table_3_2.yaml",
                                               "soft_limb_safety_filter.yaml",
-                                              "co_safe_2_agents.yaml"}));
+                                              "cosafe_2agents.yaml"}));
 }
 
 TEST(SpecYamlTest, QuickstartHasTheThesisSetup) {
