@@ -69,8 +69,11 @@ output:
 
 variants:
   quick:
-    description: CI budget (minutes)
+    description: CI budget (about a minute on one core)
     set:
-      - budget.stages[0].total_steps=100000
-      - budget.stages[1].total_steps=100000
-      - evaluation.episodes=5
+      - name=cosafe_heterogeneous_quick
+      - budget.stages[0].total_steps=2000000
+      - budget.stages[1].total_steps=2000000
+      - algorithm.ppo.policy_hidden=[64, 64]
+      - algorithm.ppo.value_hidden=[64, 64]
+      - evaluation.episodes=20

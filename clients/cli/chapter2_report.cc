@@ -15,6 +15,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "clients/cli/chapter_report_common.h"
 #include "libs/core/status.h"
 #include "libs/experiment/co_safe_eval.h"
 #include "libs/metrics/statistics.h"
@@ -28,7 +29,6 @@ using metrics::MeanStd;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kNone = "\xE2\x80\x94";  // em dash
-constexpr const char* kNoData = "no data";
 constexpr const char* kBeyond = "beyond the thesis";
 constexpr int kTotalDigits = 2;
 constexpr int kRateDigits = 3;
@@ -52,17 +52,9 @@ constexpr Stem kStems[] = {
 };
 constexpr const char* kOtherHeading = "Other co-safe experiments (beyond the thesis)";
 
-// The suffix after `stem` in `name` when it is empty or starts with '_'.
-std::optional<std::string> SuffixAfter(const std::string& name, absl::string_view stem) {
-  if (!absl::StartsWith(name, stem)) return std::nullopt;
-  std::string rest = name.substr(stem.size());
-  if (!rest.empty() && rest[0] != '_') return std::nullopt;
-  return rest;
-}
-
 const Stem* StemOf(const std::string& experiment) {
   for (const Stem& s : kStems) {
-    if (SuffixAfter(experiment, s.name).has_value()) return &s;
+    if (ExperimentSuffix(experiment, s.name).has_value()) return &s;
   }
   return nullptr;
 }
@@ -112,76 +104,7 @@ std::string Fixed(double v, int digits) {
   return buf;
 }
 
-std::optional<MeanStd> Summary(const std::vector<double>& values) {
-  if (values.empty()) return std::nullopt;
-  absl::StatusOr<MeanStd> s = metrics::MeanAndStd(values);
-  if (!s.ok()) return std::nullopt;
-  return *s;
-}
-
-std::string Cell(const std::optional<MeanStd>& s, int digits) {
-  return s.has_value() ? metrics::FormatMeanStd(*s, digits) : kNoData;
-}
-
 double MeanOf(const std::optional<MeanStd>& s) { return s.has_value() ? s->mean : kNaN; }
-
-std::string MarkdownCell(const std::string& text) {
-  std::string out;
-  for (char c : text) {
-    if (c == '|') out += '\\';
-    out += c == '\n' ? ' ' : c;
-  }
-  return out;
-}
-
-std::string MarkdownTable(const std::vector<std::string>& header,
-                          const std::vector<std::vector<std::string>>& rows) {
-  std::string out = "|";
-  for (const std::string& h : header) absl::StrAppend(&out, " ", MarkdownCell(h), " |");
-  out += "\n|";
-  for (size_t c = 0; c < header.size(); ++c) out += c == 0 ? "---|" : "---:|";
-  out += "\n";
-  for (const std::vector<std::string>& row : rows) {
-    out += "|";
-    for (size_t c = 0; c < header.size(); ++c) {
-      absl::StrAppend(&out, " ", c < row.size() ? MarkdownCell(row[c]) : "", " |");
-    }
-    out += "\n";
-  }
-  return out;
-}
-
-// Both outputs: the markdown file and the HTML page.
-struct Output {
-  report::ReportBuilder& html;
-  std::string& markdown;
-
-  void Heading(const std::string& text) {
-    html.BeginSection(text);
-    absl::StrAppend(&markdown, absl::EndsWith(markdown, "\n\n") ? "" : "\n", "## ", text, "\n\n");
-  }
-  void SubHeading(const std::string& text) {
-    html.AddParagraph(text);
-    absl::StrAppend(&markdown, "### ", text, "\n\n");
-  }
-  void Note(const std::string& text) {
-    html.AddNote(text);
-    absl::StrAppend(&markdown, text, "\n\n");
-  }
-  void Paragraph(const std::string& text) {
-    html.AddParagraph(text);
-    absl::StrAppend(&markdown, text, "\n\n");
-  }
-  void AddTable(std::string caption, std::vector<std::string> header,
-                std::vector<std::vector<std::string>> rows) {
-    absl::StrAppend(&markdown, MarkdownTable(header, rows), "\n");
-    report::Table t;
-    t.caption = std::move(caption);
-    t.columns = std::move(header);
-    t.rows = std::move(rows);
-    html.AddTable(std::move(t));
-  }
-};
 
 // One run: record, latest values, params and its co-safe results.
 struct RunData {
@@ -200,28 +123,20 @@ struct Group {
 using Groups = std::map<size_t, std::vector<Group>>;
 
 absl::StatusOr<Groups> LoadGroups(services::MetricsReader& reader) {
-  store::RunFilter filter;
-  filter.status = store::RunStatus::kFinished;
-  COSAFE_ASSIGN_OR_RETURN(std::vector<store::RunRecord> runs, reader.ListRuns(filter));
+  auto co_safe = [&](const store::RunRecord& run) -> absl::StatusOr<bool> {
+    if (StemOf(run.experiment_name) != nullptr) return true;
+    COSAFE_ASSIGN_OR_RETURN(const auto tags, reader.GetTags(run.run_id));
+    auto it = tags.find("recipe");
+    return it != tags.end() && it->second == "co_safe";
+  };
+  COSAFE_ASSIGN_OR_RETURN(std::vector<LatestRun> runs, LoadNewestFinishedRuns(reader, co_safe));
   std::map<std::string, std::vector<RunData>> by_name;
-  std::set<std::pair<std::string, uint64_t>> seen;
-  for (store::RunRecord& run : runs) {  // newest first
-    if (run.status != store::RunStatus::kFinished) continue;
-    if (StemOf(run.experiment_name) == nullptr) {
-      COSAFE_ASSIGN_OR_RETURN(const auto tags, reader.GetTags(run.run_id));
-      auto it = tags.find("recipe");
-      if (it == tags.end() || it->second != "co_safe") continue;
-    }
-    if (!seen.insert({run.experiment_name, run.seed}).second) continue;  // an older run
+  for (LatestRun& r : runs) {
     RunData data;
-    COSAFE_ASSIGN_OR_RETURN(std::vector<store::MetricSeries> series,
-                            reader.QueryRunMetrics(run.run_id));
-    for (const store::MetricSeries& s : series) {
-      if (s.size() > 0) data.latest[s.key] = s.values.back();
-    }
-    COSAFE_ASSIGN_OR_RETURN(data.params, reader.GetParams(run.run_id));
-    data.result = CoSafeResultFromMetrics(data.latest);
-    data.run = std::move(run);
+    COSAFE_ASSIGN_OR_RETURN(data.params, reader.GetParams(r.run.run_id));
+    data.result = CoSafeResultFromMetrics(r.latest);
+    data.run = std::move(r.run);
+    data.latest = std::move(r.latest);
     by_name[data.run.experiment_name].push_back(std::move(data));
   }
   Groups groups;
@@ -295,9 +210,9 @@ VariantSummary Summarise(const std::vector<const RunData*>& runs, bool baseline)
     agents = std::min(agents, v.agent_dtw.size());
   }
   s.seeds = used.size();
-  s.dtw = Summary(dtw);
-  s.toc = Summary(toc);
-  s.success = Summary(success);
+  s.dtw = SeedSummary(dtw);
+  s.toc = SeedSummary(toc);
+  s.success = SeedSummary(success);
   if (used.empty()) return s;
   s.agent_dtw.resize(agents);
   s.agent_toc.resize(agents);
@@ -312,13 +227,13 @@ VariantSummary Summarise(const std::vector<const RunData*>& runs, bool baseline)
 
 std::vector<double> Means(const std::vector<std::vector<double>>& per_agent) {
   std::vector<double> out;
-  for (const auto& v : per_agent) out.push_back(MeanOf(Summary(v)));
+  for (const auto& v : per_agent) out.push_back(MeanOf(SeedSummary(v)));
   return out;
 }
 std::vector<double> Stds(const std::vector<std::vector<double>>& per_agent) {
   std::vector<double> out;
   for (const auto& v : per_agent) {
-    std::optional<MeanStd> s = Summary(v);
+    std::optional<MeanStd> s = SeedSummary(v);
     out.push_back(s.has_value() ? s->std : 0.0);
   }
   return out;
@@ -326,9 +241,9 @@ std::vector<double> Stds(const std::vector<std::vector<double>>& per_agent) {
 
 std::vector<std::string> VariantRow(const std::string& label, const VariantSummary& s) {
   return {label,
-          Cell(s.dtw, kTotalDigits),
-          Cell(s.toc, kTotalDigits),
-          Cell(s.success, kRateDigits),
+          MeanStdCell(s.dtw, kTotalDigits),
+          MeanStdCell(s.toc, kTotalDigits),
+          MeanStdCell(s.success, kRateDigits),
           std::isfinite(s.collisions) ? Fixed(s.collisions, 0) : kNoData,
           std::isfinite(s.min_separation) ? Fixed(s.min_separation, kTotalDigits) : kNoData,
           absl::StrCat(s.seeds)};
@@ -344,7 +259,7 @@ std::string SeedList(const std::vector<const RunData*>& runs) {
 // cannot be drawn.
 void AddFigures(const std::string& experiment, const std::vector<const RunData*>& runs,
                 const VariantSummary& baseline, const VariantSummary& co_safe,
-                services::MetricsReader& reader, Output& out,
+                services::MetricsReader& reader, SectionOutput& out,
                 std::map<std::string, std::string>* files) {
   const std::string stem = absl::StrCat("fig_", FileStem(experiment));
   std::vector<std::string> listed;
@@ -447,7 +362,7 @@ void AddFigures(const std::string& experiment, const std::vector<const RunData*>
 }
 
 void AddExperiment(const Stem* stem, const Group& group, services::MetricsReader& reader,
-                   Output& out, std::map<std::string, std::string>* files) {
+                   SectionOutput& out, std::map<std::string, std::string>* files) {
   std::vector<const RunData*> runs;
   std::vector<std::string> without;
   for (const RunData& r : group.runs) {
@@ -519,7 +434,8 @@ void AddExperiment(const Stem* stem, const Group& group, services::MetricsReader
       "Reductions are 100 (baseline \xE2\x88\x92 co-safe) / baseline of the "
       "seed means. Training "
       "time (time/train_seconds): ",
-      train.empty() ? kNoData : absl::StrCat(Cell(Summary(train), 1), " s per run"), ".");
+      train.empty() ? kNoData : absl::StrCat(MeanStdCell(SeedSummary(train), 1), " s per run"),
+      ".");
   if (!trials.empty()) {
     const auto [lo, hi] = std::minmax_element(trials.begin(), trials.end());
     absl::StrAppend(&facts, " Trials per seed: ",
@@ -738,7 +654,7 @@ absl::StatusOr<Chapter2Report> RenderChapter2Report(services::MetricsReader& rea
       "means "
       "(\xE2\x88\x92"
       "64.1 % is the thesis's 64.1 % reduction).\n";
-  Output o{html, out.chapter2_md};
+  SectionOutput o{html, out.chapter2_md};
   for (size_t s = 0; s <= std::size(kStems); ++s) {
     auto it = groups.find(s);
     if (s == std::size(kStems)) {
@@ -768,12 +684,7 @@ absl::StatusOr<Chapter2Report> RenderChapter2Report(store::MetricsStore& store) 
 absl::StatusOr<std::string> WriteChapter2Report(services::MetricsReader& reader,
                                                 const std::string& out_dir) {
   COSAFE_ASSIGN_OR_RETURN(const Chapter2Report r, RenderChapter2Report(reader));
-  std::error_code ec;
-  std::filesystem::create_directories(out_dir, ec);
-  if (ec) {
-    return absl::InternalError(
-        absl::StrCat("cannot create report directory '", out_dir, "': ", ec.message()));
-  }
+  COSAFE_RETURN_IF_ERROR(CreateReportDirectory(out_dir));
   const std::filesystem::path dir(out_dir);
   COSAFE_RETURN_IF_ERROR(
       report::WriteFileAtomically((dir / "chapter2.md").string(), r.chapter2_md));
@@ -781,6 +692,7 @@ absl::StatusOr<std::string> WriteChapter2Report(services::MetricsReader& reader,
     COSAFE_RETURN_IF_ERROR(report::WriteFileAtomically((dir / name).string(), svg));
   }
   std::vector<std::filesystem::path> stale;
+  std::error_code ec;
   for (const auto& entry : std::filesystem::directory_iterator(dir, ec)) {
     const std::string name = entry.path().filename().string();
     if (absl::StartsWith(name, "fig_") && absl::EndsWith(name, ".svg") &&

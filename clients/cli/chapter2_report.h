@@ -5,9 +5,10 @@
 // to the thesis's numbers. Also the pieces `cosafe report RUN` and
 // `cosafe run` use for one co-safe run (CoSafeRunResult, CoSafeTrialFigure).
 //
-// Run selection (as `--chapter 3`): runs are grouped by
-// RunRecord.experiment_name; within an experiment, per seed, only the newest
-// FINISHED run counts. A metric's value is its latest point. Experiments:
+// Run selection (as `--chapter 3`, both in clients/cli/chapter_report_common.h):
+// runs are grouped by RunRecord.experiment_name; within an experiment, per
+// seed, only the newest FINISHED run counts. A metric's value is its latest
+// point. Experiments:
 // "cosafe_2agents", "cosafe_4agents", "cosafe_8agents" and
 // "cosafe_heterogeneous", each possibly with a suffix ("cosafe_2agents_quick";
 // each suffix is its own table, so quick and full runs are never mixed);

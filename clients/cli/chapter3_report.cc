@@ -19,6 +19,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "clients/cli/chapter_report_common.h"
 #include "libs/core/status.h"
 #include "libs/experiment/soft_limb_eval.h"
 #include "libs/metrics/statistics.h"
@@ -47,7 +48,6 @@ constexpr int kPanelWidth = 560;
 constexpr int kPanelHeight = 360;
 constexpr const char* kAlg1Colour = "#0000ff";  // the thesis's blue cross
 constexpr const char* kNoRuns = "no runs";      // a method without runs
-constexpr const char* kNoData = "no data";      // runs without the metric
 
 struct Method {
   const char* name;   // in the experiment name
@@ -80,17 +80,7 @@ constexpr WrappedPolicy kWrapped[] = {
 };
 
 // One run's latest metric values.
-struct RunData {
-  store::RunRecord run;
-  std::map<std::string, double> latest;
-
-  std::optional<double> Get(const std::string& key) const {
-    auto it = latest.find(key);
-    if (it == latest.end()) return std::nullopt;
-    return it->second;
-  }
-  bool Has(const std::string& key) const { return latest.count(key) > 0; }
-};
+using RunData = LatestRun;
 
 // Experiment name -> its newest FINISHED run per seed, newest first.
 using Experiments = std::map<std::string, std::vector<RunData>>;
@@ -102,43 +92,13 @@ bool Relevant(const std::string& experiment) {
 }
 
 absl::StatusOr<Experiments> LoadExperiments(services::MetricsReader& reader) {
-  store::RunFilter filter;
-  filter.status = store::RunStatus::kFinished;
-  COSAFE_ASSIGN_OR_RETURN(std::vector<store::RunRecord> runs, reader.ListRuns(filter));
+  auto relevant = [](const store::RunRecord& run) -> absl::StatusOr<bool> {
+    return Relevant(run.experiment_name);
+  };
+  COSAFE_ASSIGN_OR_RETURN(std::vector<RunData> runs, LoadNewestFinishedRuns(reader, relevant));
   Experiments out;
-  std::set<std::pair<std::string, uint64_t>> seen;
-  for (store::RunRecord& run : runs) {
-    if (run.status != store::RunStatus::kFinished || !Relevant(run.experiment_name)) continue;
-    if (!seen.insert({run.experiment_name, run.seed}).second) continue;  // an older run
-    RunData data;
-    COSAFE_ASSIGN_OR_RETURN(std::vector<store::MetricSeries> series,
-                            reader.QueryRunMetrics(run.run_id));
-    for (const store::MetricSeries& s : series) {
-      if (s.size() > 0) data.latest[s.key] = s.values.back();
-    }
-    data.run = std::move(run);
-    out[data.run.experiment_name].push_back(std::move(data));
-  }
+  for (RunData& r : runs) out[r.run.experiment_name].push_back(std::move(r));
   return out;
-}
-
-// The suffix after `stem` in `name` when it is empty or starts with '_'.
-std::optional<std::string> SuffixAfter(const std::string& name, absl::string_view stem) {
-  if (!absl::StartsWith(name, stem)) return std::nullopt;
-  std::string rest = name.substr(stem.size());
-  if (!rest.empty() && rest[0] != '_') return std::nullopt;
-  return rest;
-}
-
-std::optional<MeanStd> Summary(const std::vector<double>& values) {
-  if (values.empty()) return std::nullopt;
-  absl::StatusOr<MeanStd> s = metrics::MeanAndStd(values);
-  if (!s.ok()) return std::nullopt;
-  return *s;
-}
-
-std::string Cell(const std::optional<MeanStd>& s, int digits) {
-  return s.has_value() ? metrics::FormatMeanStd(*s, digits) : kNoData;
 }
 
 std::string Number(double v, int digits) {
@@ -153,67 +113,6 @@ std::string Compact(double v) {
   std::snprintf(buf, sizeof buf, "%.6g", v);
   return buf;
 }
-
-std::string MarkdownCell(const std::string& text) {
-  std::string out;
-  for (char c : text) {
-    if (c == '|') out += '\\';
-    out += c == '\n' ? ' ' : c;
-  }
-  return out;
-}
-
-// A GitHub markdown table; `right` marks right-aligned columns.
-std::string MarkdownTable(const std::vector<std::string>& header, const std::vector<bool>& right,
-                          const std::vector<std::vector<std::string>>& rows) {
-  std::string out = "|";
-  for (const std::string& h : header) absl::StrAppend(&out, " ", MarkdownCell(h), " |");
-  out += "\n|";
-  for (size_t c = 0; c < header.size(); ++c) {
-    out += c < right.size() && right[c] ? "---:|" : "---|";
-  }
-  out += "\n";
-  for (const std::vector<std::string>& row : rows) {
-    out += "|";
-    for (size_t c = 0; c < header.size(); ++c) {
-      absl::StrAppend(&out, " ", c < row.size() ? MarkdownCell(row[c]) : "", " |");
-    }
-    out += "\n";
-  }
-  return out;
-}
-
-// Both outputs of a section: markdown and the HTML page's blocks.
-struct Output {
-  report::ReportBuilder& html;
-  std::string& markdown;
-
-  void Heading(const std::string& text) {
-    html.BeginSection(text);
-    absl::StrAppend(&markdown, markdown.empty() ? "" : "\n", "## ", text, "\n\n");
-  }
-  void SubHeading(const std::string& text) {
-    html.AddParagraph(text);
-    absl::StrAppend(&markdown, "### ", text, "\n\n");
-  }
-  void Note(const std::string& text) {
-    html.AddNote(text);
-    absl::StrAppend(&markdown, text, "\n\n");
-  }
-  void Paragraph(const std::string& text) {
-    html.AddParagraph(text);
-    absl::StrAppend(&markdown, text, "\n\n");
-  }
-  void AddTable(std::string caption, std::vector<std::string> header, std::vector<bool> right,
-                std::vector<std::vector<std::string>> rows) {
-    absl::StrAppend(&markdown, MarkdownTable(header, right, rows), "\n");
-    report::Table t;
-    t.caption = std::move(caption);
-    t.columns = std::move(header);
-    t.rows = std::move(rows);
-    html.AddTable(std::move(t));
-  }
-};
 
 std::string SeedList(const std::vector<RunData>& runs) {
   std::vector<uint64_t> seeds;
@@ -247,7 +146,7 @@ Table31Groups GroupTable31(const Experiments& experiments) {
   for (const auto& [name, runs] : experiments) {
     for (size_t m : by_length) {
       std::optional<std::string> suffix =
-          SuffixAfter(name, absl::StrCat(kTable31Prefix, kMethods[m].name));
+          ExperimentSuffix(name, absl::StrCat(kTable31Prefix, kMethods[m].name));
       if (!suffix.has_value()) continue;
       groups[*suffix][m] = &runs;
       break;
@@ -272,8 +171,8 @@ MethodResult Table31Result(const std::vector<RunData>& runs) {
     r.safety.push_back(*safe);
     r.policies.push_back(policy);
   }
-  r.ret = Summary(r.returns);
-  r.safe = Summary(r.safety);
+  r.ret = SeedSummary(r.returns);
+  r.safe = SeedSummary(r.safety);
   return r;
 }
 
@@ -316,7 +215,8 @@ std::string PatternLine(const std::map<size_t, MethodResult>& results, int rate_
           : absl::StrCat("; also fully safe: ", absl::StrJoin(safe_methods, ", "), ")."));
 }
 
-void AddTable31(const Table31Groups& groups, const Chapter3ReportOptions& options, Output out) {
+void AddTable31(const Table31Groups& groups, const Chapter3ReportOptions& options,
+                SectionOutput out) {
   out.Heading("Table 3.1: comparison with safe model-free RL methods (Dubins car)");
   if (groups.empty()) {
     out.Note(absl::StrCat("Skipped: no finished runs of experiments ", kTable31Prefix,
@@ -335,8 +235,8 @@ void AddTable31(const Table31Groups& groups, const Chapter3ReportOptions& option
         row.insert(row.end(), {kNoRuns, kNoRuns, "0"});
       } else {
         MethodResult r = Table31Result(*it->second);
-        row.push_back(Cell(r.ret, options.return_digits));
-        row.push_back(Cell(r.safe, options.rate_digits));
+        row.push_back(MeanStdCell(r.ret, options.return_digits));
+        row.push_back(MeanStdCell(r.safe, options.rate_digits));
         row.push_back(absl::StrCat(r.returns.size()));
         if (r.missing > 0) {
           notes.push_back(absl::StrCat(kMethods[m].label, ": ", r.missing,
@@ -438,7 +338,7 @@ absl::StatusOr<std::string> SweepPanel(const Sweep& sweep, bool returns, const s
   line.width = 2.0;
   std::vector<double> xs, ys;
   for (const SweepPoint& p : sweep.points) {
-    std::optional<MeanStd> s = Summary(returns ? p.returns : p.safety);
+    std::optional<MeanStd> s = SeedSummary(returns ? p.returns : p.safety);
     if (!s.has_value()) continue;
     xs.push_back(p.eps2);
     ys.push_back(s->mean);
@@ -478,7 +378,7 @@ absl::StatusOr<std::string> SweepPanel(const Sweep& sweep, bool returns, const s
   plot.frame.y_axis.max = y_hi + y_pad;
   plot.overlays.paths.insert(plot.overlays.paths.begin(), std::move(line));
   if (!sweep.alg1.empty() && !xs.empty()) {
-    const double eps2_hat = Summary(sweep.alg1)->mean;
+    const double eps2_hat = SeedSummary(sweep.alg1)->mean;
     report::XyMarker cross;
     cross.name = absl::StrCat("Alg. 1: eps2 = ", Compact(eps2_hat));
     cross.shape = report::MarkerShape::kCross;
@@ -549,8 +449,8 @@ absl::Status AddFig35(const Table31Groups& groups, const Chapter3ReportOptions& 
     t.caption = "Sweep values (mean ± sample std over seeds)";
     t.columns = {"eps2", "average episodic return", "safety rate", "seeds"};
     for (const SweepPoint& p : sweep.points) {
-      t.rows.push_back({Compact(p.eps2), Cell(Summary(p.returns), options.return_digits),
-                        Cell(Summary(p.safety), options.rate_digits),
+      t.rows.push_back({Compact(p.eps2), MeanStdCell(SeedSummary(p.returns), options.return_digits),
+                        MeanStdCell(SeedSummary(p.safety), options.rate_digits),
                         absl::StrCat(std::max(p.returns.size(), p.safety.size()))});
     }
     html.AddTable(std::move(t));
@@ -569,11 +469,12 @@ absl::Status AddFig35(const Table31Groups& groups, const Chapter3ReportOptions& 
 // ---------------------------------------------------------------------------
 // Table 3.2
 
-void AddTable32(const Experiments& experiments, const Chapter3ReportOptions& options, Output out) {
+void AddTable32(const Experiments& experiments, const Chapter3ReportOptions& options,
+                SectionOutput out) {
   out.Heading("Table 3.2: safety rate of filtering different policies (Dubins car)");
   bool any = false;
   for (const auto& [name, runs] : experiments) {
-    if (!SuffixAfter(name, kTable32Prefix).has_value()) continue;
+    if (!ExperimentSuffix(name, kTable32Prefix).has_value()) continue;
     any = true;
     out.SubHeading(
         absl::StrCat("Experiment ", name, " (", runs.size(), " seed(s): ", SeedList(runs), ")"));
@@ -587,11 +488,12 @@ void AddTable32(const Experiments& experiments, const Chapter3ReportOptions& opt
         return v;
       };
       const std::vector<double> safety = values("safety_rate");
-      rows.push_back({p.label, Cell(Summary(safety), options.rate_digits),
-                      Cell(Summary(values("unfiltered_safety_rate")), options.rate_digits),
-                      Cell(Summary(values("mean_return")), options.return_digits),
-                      Cell(Summary(values("intervention_rate")), options.rate_digits),
-                      absl::StrCat(safety.size()), p.thesis});
+      rows.push_back(
+          {p.label, MeanStdCell(SeedSummary(safety), options.rate_digits),
+           MeanStdCell(SeedSummary(values("unfiltered_safety_rate")), options.rate_digits),
+           MeanStdCell(SeedSummary(values("mean_return")), options.return_digits),
+           MeanStdCell(SeedSummary(values("intervention_rate")), options.rate_digits),
+           absl::StrCat(safety.size()), p.thesis});
     }
     out.AddTable("Mean ± sample std over seeds (wrap/<policy>/<stat>)",
                  {"Policy", "Filtered safety rate", "Unfiltered safety rate", "Average return",
@@ -758,12 +660,12 @@ std::optional<Rebuilt> RebuildFig38(const RunData& run, const LimbRunData& data)
 
 // `fig_3_7_svg` and `fig_3_8_svg` get the first experiment's rebuilt figures.
 absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& experiments,
-                         const Chapter3ReportOptions& options, Output out,
+                         const Chapter3ReportOptions& options, SectionOutput out,
                          std::string* fig_3_7_svg, std::string* fig_3_8_svg) {
   out.Heading("Soft limb: safety filter on hardware (Figs. 3.7-3.8)");
   bool any = false;
   for (const auto& [name, runs] : experiments) {
-    if (!SuffixAfter(name, kSoftLimbPrefix).has_value()) continue;
+    if (!ExperimentSuffix(name, kSoftLimbPrefix).has_value()) continue;
     any = true;
     out.SubHeading(
         absl::StrCat("Experiment ", name, " (", runs.size(), " seed(s): ", SeedList(runs), ")"));
@@ -775,18 +677,21 @@ absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& exp
       return v;
     };
     const int rd = options.return_digits;
-    out.AddTable(
-        "Diamond sequence with and without the filter (mean ± sample std over seeds)",
-        {"Quantity", "Unfiltered", "Filtered", "Seeds", "Thesis"}, {false, true, true, true, false},
-        {{"max |theta| [deg]", Cell(Summary(values("limb/unfiltered/max_theta_deg")), rd),
-          Cell(Summary(values("limb/filtered/max_theta_deg")), rd),
-          absl::StrCat(values("limb/filtered/max_theta_deg").size()),
-          "filtered stays inside |theta| < 30 deg; unfiltered leaves it (Fig. 3.7)"},
-         {"time outside the safe region (fraction)",
-          Cell(Summary(values("limb/unfiltered/time_outside_fraction")), options.rate_digits),
-          Cell(Summary(values("limb/filtered/time_outside_fraction")), options.rate_digits),
-          absl::StrCat(values("limb/filtered/time_outside_fraction").size()),
-          "filtered 0 (Fig. 3.7)"}});
+    out.AddTable("Diamond sequence with and without the filter (mean ± sample std over seeds)",
+                 {"Quantity", "Unfiltered", "Filtered", "Seeds", "Thesis"},
+                 {false, true, true, true, false},
+                 {{"max |theta| [deg]",
+                   MeanStdCell(SeedSummary(values("limb/unfiltered/max_theta_deg")), rd),
+                   MeanStdCell(SeedSummary(values("limb/filtered/max_theta_deg")), rd),
+                   absl::StrCat(values("limb/filtered/max_theta_deg").size()),
+                   "filtered stays inside |theta| < 30 deg; unfiltered leaves it (Fig. 3.7)"},
+                  {"time outside the safe region (fraction)",
+                   MeanStdCell(SeedSummary(values("limb/unfiltered/time_outside_fraction")),
+                               options.rate_digits),
+                   MeanStdCell(SeedSummary(values("limb/filtered/time_outside_fraction")),
+                               options.rate_digits),
+                   absl::StrCat(values("limb/filtered/time_outside_fraction").size()),
+                   "filtered 0 (Fig. 3.7)"}});
 
     // limb/hw/<k>/...: grouped by eps2 over seeds.
     struct HwPoint {
@@ -820,9 +725,10 @@ absl::Status AddSoftLimb(services::MetricsReader& reader, const Experiments& exp
       std::vector<std::vector<std::string>> rows;
       std::vector<std::pair<double, double>> means;  // (eps2, mean time)
       for (const auto& [eps2, p] : hw) {
-        std::optional<MeanStd> t = Summary(p.time);
+        std::optional<MeanStd> t = SeedSummary(p.time);
         if (t.has_value()) means.push_back({eps2, t->mean});
-        rows.push_back({Compact(eps2), Cell(t, rd), Cell(Summary(p.safety), options.rate_digits),
+        rows.push_back({Compact(eps2), MeanStdCell(t, rd),
+                        MeanStdCell(SeedSummary(p.safety), options.rate_digits),
                         absl::StrCat(p.time.size()), "grows with eps2 (Fig. 3.8)"});
       }
       out.AddTable("Hardware trials: mean time until the limb reaches the unsafe region",
@@ -947,11 +853,12 @@ absl::StatusOr<Chapter3Report> RenderChapter3Report(services::MetricsReader& rea
       "(newest finished run per experiment and seed; latest metric values)");
   html.SetFooter(absl::StrCat("cosafe report --chapter 3; source: ", reader.source()));
   const Table31Groups groups = GroupTable31(experiments);
-  AddTable31(groups, options, Output{html, out.table_3_1_md});
+  AddTable31(groups, options, SectionOutput{html, out.table_3_1_md});
   COSAFE_RETURN_IF_ERROR(AddFig35(groups, options, html, out.fig_3_5_svg));
-  AddTable32(experiments, options, Output{html, out.table_3_2_md});
-  COSAFE_RETURN_IF_ERROR(AddSoftLimb(reader, experiments, options, Output{html, out.soft_limb_md},
-                                     &out.fig_3_7_svg, &out.fig_3_8_svg));
+  AddTable32(experiments, options, SectionOutput{html, out.table_3_2_md});
+  COSAFE_RETURN_IF_ERROR(AddSoftLimb(reader, experiments, options,
+                                     SectionOutput{html, out.soft_limb_md}, &out.fig_3_7_svg,
+                                     &out.fig_3_8_svg));
   out.index_html = html.Render();
   return out;
 }
@@ -966,13 +873,9 @@ absl::StatusOr<std::string> WriteChapter3Report(services::MetricsReader& reader,
                                                 const std::string& out_dir,
                                                 const Chapter3ReportOptions& options) {
   COSAFE_ASSIGN_OR_RETURN(const Chapter3Report r, RenderChapter3Report(reader, options));
-  std::error_code ec;
-  std::filesystem::create_directories(out_dir, ec);
-  if (ec) {
-    return absl::InternalError(
-        absl::StrCat("cannot create report directory '", out_dir, "': ", ec.message()));
-  }
+  COSAFE_RETURN_IF_ERROR(CreateReportDirectory(out_dir));
   const std::filesystem::path dir(out_dir);
+  std::error_code ec;
   auto write = [&](const char* name, const std::string& text) {
     return report::WriteFileAtomically((dir / name).string(), text);
   };

@@ -3,8 +3,9 @@
 // recomputed from what the learner stored in the metrics store, next to the
 // thesis's numbers.
 //
-// Run selection: runs are grouped by RunRecord.experiment_name; within an
-// experiment, per seed, only the newest FINISHED run counts (older, failed,
+// Run selection (as `--chapter 2`, both in clients/cli/chapter_report_common.h):
+// runs are grouped by RunRecord.experiment_name; within an experiment, per
+// seed, only the newest FINISHED run counts (older, failed,
 // cancelled and running runs are ignored). A metric's value is its latest
 // point (highest step). Experiments are recognised by name, and a name may
 // carry a suffix ("dubins_table_3_1_filtered_quick"): each suffix is its own

@@ -9,20 +9,14 @@
 // experiments without runs, and the CLI flag through the built binary.
 #include "clients/cli/chapter2_report.h"
 
-#include <sys/wait.h>
-
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <filesystem>
 #include <map>
-#include <memory>
 #include <string>
 #include <vector>
 
-#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_split.h"
 #include "clients/cli/report_command.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -30,6 +24,7 @@
 #include "libs/report/html.h"
 #include "libs/report/svg.h"
 #include "libs/store/metrics_store.h"
+#include "tests/clients/cli/chapter_report_test_util.h"
 #include "tests/libs/report/report_test_util.h"
 
 namespace cosafe::cli {
@@ -37,30 +32,19 @@ namespace {
 
 using report::testing::CheckMarkup;
 using report::testing::ReadFile;
-using report::testing::TempDir;
-using store::MetricPoint;
 using store::RunStatus;
 using ::testing::HasSubstr;
+using testing::MeanStdText;
+using testing::Metrics;
 using ::testing::Not;
+using testing::Row;
+#ifdef COSAFE_CLI_BINARY
+using testing::RunCli;
+#endif
 
-using Metrics = std::map<std::string, double>;
 using Path = std::vector<Eigen::Vector2d>;
 
 constexpr const char* kMinus = "\xE2\x88\x92";
-
-// Mean ± sample std (n - 1) written out here, independent of
-// metrics::MeanAndStd, formatted as the report's cells.
-std::string MeanStdText(const std::vector<double>& v, int digits) {
-  double sum = 0.0;
-  for (double x : v) sum += x;
-  const double mean = sum / static_cast<double>(v.size());
-  double ss = 0.0;
-  for (double x : v) ss += (x - mean) * (x - mean);
-  const double sd = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0.0;
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "%.*f \xC2\xB1 %.*f", digits, mean, digits, sd);
-  return buf;
-}
 
 double Mean(const std::vector<double>& v) {
   double sum = 0.0;
@@ -90,14 +74,6 @@ std::string Subsection(const std::string& md, const std::string& experiment) {
   if (at == std::string::npos) return "";
   size_t end = md.find("\n#", at + start.size());
   return md.substr(at, end == std::string::npos ? std::string::npos : end - at);
-}
-
-// The markdown row whose first cell is `label` ("" if none).
-std::string Row(const std::string& markdown, const std::string& label) {
-  for (absl::string_view line : absl::StrSplit(markdown, '\n')) {
-    if (absl::StartsWith(line, absl::StrCat("| ", label, " |"))) return std::string(line);
-  }
-  return "";
 }
 
 // One variant's stored scalars, per agent values `dtw`/`toc` (totals are
@@ -176,35 +152,15 @@ store::Trajectory Joint(const std::string& name, const std::vector<Path>& paths)
   return t;
 }
 
-class Chapter2ReportTest : public ::testing::Test {
+class Chapter2ReportTest : public testing::ChapterReportStoreTest {
  protected:
-  void SetUp() override {
-    store::StoreOptions options;
-    options.run_id_seed = 11;
-    options.now_ms = [this] { return clock_ms_ += 1000; };
-    auto opened = store::MetricsStore::Open(db_path(), options);
-    ASSERT_TRUE(opened.ok()) << opened.status();
-    store_ = std::move(*opened);
-  }
+  Chapter2ReportTest() : ChapterReportStoreTest(11) {}
 
-  std::string db_path() const { return dir_.File("cosafe.db"); }
-
-  // A run with `metrics` at step 100; each key of `earlier` also at step 1
-  // (superseded).
+  // ChapterReportStoreTest::AddRun, tagged recipe=co_safe unless told.
   std::string AddRun(const std::string& experiment, uint64_t seed, RunStatus status,
                      const Metrics& metrics, const Metrics& earlier = {},
                      const std::map<std::string, std::string>& tags = {{"recipe", "co_safe"}}) {
-    auto exp = store_->GetOrCreateExperiment(experiment);
-    EXPECT_TRUE(exp.ok()) << exp.status();
-    auto run = store_->CreateRun(*exp, "r", "", seed);
-    EXPECT_TRUE(run.ok()) << run.status();
-    std::vector<MetricPoint> points;
-    for (const auto& [key, value] : earlier) points.push_back({key, 1, 0, value});
-    for (const auto& [key, value] : metrics) points.push_back({key, 100, 0, value});
-    EXPECT_TRUE(store_->LogMetrics(*run, points).ok());
-    EXPECT_TRUE(store_->SetTags(*run, tags).ok());
-    EXPECT_TRUE(store_->SetRunStatus(*run, status).ok());
-    return *run;
+    return ChapterReportStoreTest::AddRun(experiment, seed, status, metrics, earlier, tags);
   }
 
   void AddTrial(const std::string& run_id, const Trial& t) {
@@ -272,10 +228,6 @@ class Chapter2ReportTest : public ::testing::Test {
   Variant b4_{{5, 6, 7, 8}, {10, 11, 12, 13}, 1.0, 0, 2.0};
   Variant c4_{{3, 4, 5, 6}, {9, 9, 9, 9}, 1.0, 0, 2.2};
   Trial trial_;
-
-  int64_t clock_ms_ = 1'700'000'000'000;
-  TempDir dir_;
-  std::unique_ptr<store::MetricsStore> store_;
 };
 
 TEST_F(Chapter2ReportTest, TablesAreSeedMeansBesideTheThesis) {
@@ -487,31 +439,17 @@ TEST_F(Chapter2ReportTest, EmptyStoreIsAllNotes) {
   EXPECT_THAT(r->chapter2_md, Not(HasSubstr("Other co-safe")));
 }
 
-#ifdef COSAFE_CLI_BINARY
-// Exit code of `cosafe ARGS` with stdout and stderr in files of `dir`.
-int RunCli(const TempDir& dir, const std::string& args) {
-  const std::string cmd = absl::StrCat("'", COSAFE_CLI_BINARY, "' ", args, " >'",
-                                       dir.File("out.txt"), "' 2>'", dir.File("err.txt"), "'");
-  const int status = std::system(cmd.c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-#endif
-
 TEST_F(Chapter2ReportTest, CliChapterFlag) {
 #ifndef COSAFE_CLI_BINARY
   GTEST_SKIP() << "COSAFE_CLI_BINARY not defined (the cosafe binary is not built)";
 #else
   FillThesisExperiments();
-  store_.reset();  // the CLI opens the file read-only
   const std::string out = dir_.File("cli_report");
-  ASSERT_EQ(RunCli(dir_, absl::StrCat("report --chapter 2 -o '", out, "' --db '", db_path(), "'")),
-            0)
-      << ReadFile(dir_.File("err.txt"));
+  ASSERT_EQ(RunChapterCli(2, out), 0) << ReadFile(dir_.File("err.txt"));
   EXPECT_EQ(ReadFile(dir_.File("out.txt")), out + "/index.html\n");
   EXPECT_THAT(ReadFile(out + "/chapter2.md"), HasSubstr("| Thesis, Fig. 2.8 |"));
   EXPECT_TRUE(std::filesystem::exists(out + "/fig_cosafe_2agents_trajectories_co_safe.svg"));
-  EXPECT_EQ(RunCli(dir_, absl::StrCat("report --chapter 4 -o '", out, "' --db '", db_path(), "'")),
-            2);
+  EXPECT_EQ(RunChapterCli(4, out), 2);
 #endif
 }
 

@@ -8,14 +8,10 @@
 // CLI flag path through the built binary.
 #include "clients/cli/chapter3_report.h"
 
-#include <sys/wait.h>
-
 #include <cmath>
-#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
-#include <memory>
 #include <string>
 #include <vector>
 
@@ -26,6 +22,7 @@
 #include "libs/experiment/soft_limb_eval.h"
 #include "libs/report/soft_limb_figures.h"
 #include "libs/store/metrics_store.h"
+#include "tests/clients/cli/chapter_report_test_util.h"
 #include "tests/libs/report/report_test_util.h"
 
 namespace cosafe::cli {
@@ -34,35 +31,15 @@ namespace {
 using report::testing::CheckMarkup;
 using report::testing::CountOf;
 using report::testing::ReadFile;
-using report::testing::TempDir;
-using store::MetricPoint;
 using store::RunStatus;
 using ::testing::HasSubstr;
+using testing::MeanStdText;
+using testing::Metrics;
 using ::testing::Not;
-
-using Metrics = std::map<std::string, double>;
-
-// Mean ± sample std (n - 1) written out here, independent of
-// metrics::MeanAndStd, formatted as the report's cells.
-std::string MeanStdText(const std::vector<double>& v, int digits) {
-  double sum = 0.0;
-  for (double x : v) sum += x;
-  const double mean = sum / static_cast<double>(v.size());
-  double ss = 0.0;
-  for (double x : v) ss += (x - mean) * (x - mean);
-  const double sd = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0.0;
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "%.*f \xC2\xB1 %.*f", digits, mean, digits, sd);
-  return buf;
-}
-
-// The markdown row whose first cell is `label` ("" if none).
-std::string Row(const std::string& markdown, const std::string& label) {
-  for (absl::string_view line : absl::StrSplit(markdown, '\n')) {
-    if (absl::StartsWith(line, absl::StrCat("| ", label, " |"))) return std::string(line);
-  }
-  return "";
-}
+using testing::Row;
+#ifdef COSAFE_CLI_BINARY
+using testing::RunCli;
+#endif
 
 // The d attributes of the <path> elements stroked with `colour`.
 std::vector<std::string> PathsWithStroke(const std::string& svg, const std::string& colour) {
@@ -101,34 +78,9 @@ store::Trajectory LimbTrajectory(const std::string& name, const std::vector<doub
   return t;
 }
 
-class Chapter3ReportTest : public ::testing::Test {
+class Chapter3ReportTest : public testing::ChapterReportStoreTest {
  protected:
-  void SetUp() override {
-    store::StoreOptions options;
-    options.run_id_seed = 7;
-    options.now_ms = [this] { return clock_ms_ += 1000; };
-    auto opened = store::MetricsStore::Open(db_path(), options);
-    ASSERT_TRUE(opened.ok()) << opened.status();
-    store_ = std::move(*opened);
-  }
-
-  std::string db_path() const { return dir_.File("cosafe.db"); }
-
-  // A run of `experiment` with `metrics` at step 100 (and, for each key in
-  // `earlier`, an older point at step 1 that must not count).
-  std::string AddRun(const std::string& experiment, uint64_t seed, RunStatus status,
-                     const Metrics& metrics, const Metrics& earlier = {}) {
-    auto exp = store_->GetOrCreateExperiment(experiment);
-    EXPECT_TRUE(exp.ok()) << exp.status();
-    auto run = store_->CreateRun(*exp, "r", "", seed);
-    EXPECT_TRUE(run.ok()) << run.status();
-    std::vector<MetricPoint> points;
-    for (const auto& [key, value] : earlier) points.push_back({key, 1, 0, value});
-    for (const auto& [key, value] : metrics) points.push_back({key, 100, 0, value});
-    EXPECT_TRUE(store_->LogMetrics(*run, points).ok());
-    EXPECT_TRUE(store_->SetRunStatus(*run, status).ok());
-    return *run;
-  }
+  Chapter3ReportTest() : ChapterReportStoreTest(7) {}
 
   static Metrics Eval(const std::string& policy, double ret, double safety) {
     return {{absl::StrCat("eval/", policy, "/mean_return"), ret},
@@ -165,10 +117,6 @@ class Chapter3ReportTest : public ::testing::Test {
     AddRun("dubins_table_3_1_unconstrained", 1, RunStatus::kFinished, Eval("task", 40.0, 0.0));
     AddRun("dubins_table_3_1_unconstrained", 2, RunStatus::kFinished, Eval("task", 55.0, 0.05));
   }
-
-  int64_t clock_ms_ = 1'700'000'000'000;
-  TempDir dir_;
-  std::unique_ptr<store::MetricsStore> store_;
 };
 
 TEST_F(Chapter3ReportTest, Table31NumbersPatternAndSkippedSections) {
@@ -532,26 +480,13 @@ TEST(Chapter3ReportOptionsTest, RejectsBadDigits) {
   EXPECT_THAT(s.message(), HasSubstr("Chapter3ReportOptions.rate_digits"));
 }
 
-#ifdef COSAFE_CLI_BINARY
-// Exit code of `cosafe ARGS` with stdout and stderr in files of `dir`.
-int RunCli(const TempDir& dir, const std::string& args) {
-  const std::string cmd = absl::StrCat("'", COSAFE_CLI_BINARY, "' ", args, " >'",
-                                       dir.File("out.txt"), "' 2>'", dir.File("err.txt"), "'");
-  const int status = std::system(cmd.c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-#endif
-
 TEST_F(Chapter3ReportTest, CliChapterFlag) {
 #ifndef COSAFE_CLI_BINARY
   GTEST_SKIP() << "COSAFE_CLI_BINARY not defined (the cosafe binary is not built)";
 #else
   FillTable31();
-  store_.reset();  // the CLI opens the file read-only
   const std::string out = dir_.File("cli_report");
-  ASSERT_EQ(RunCli(dir_, absl::StrCat("report --chapter 3 -o '", out, "' --db '", db_path(), "'")),
-            0)
-      << ReadFile(dir_.File("err.txt"));
+  ASSERT_EQ(RunChapterCli(3, out), 0) << ReadFile(dir_.File("err.txt"));
   EXPECT_EQ(ReadFile(dir_.File("out.txt")), out + "/index.html\n");
   EXPECT_THAT(ReadFile(out + "/table_3_1.md"), HasSubstr("): holds"));
   EXPECT_TRUE(std::filesystem::exists(out + "/fig_3_5.svg"));
@@ -562,8 +497,7 @@ TEST_F(Chapter3ReportTest, CliChapterFlag) {
                                       db_path(), "'")),
             2);
   EXPECT_THAT(ReadFile(dir_.File("err.txt")), HasSubstr("exclusive"));
-  EXPECT_EQ(RunCli(dir_, absl::StrCat("report --chapter 4 -o '", out, "' --db '", db_path(), "'")),
-            2);
+  EXPECT_EQ(RunChapterCli(4, out), 2);
 #endif
 }
 
