@@ -198,17 +198,7 @@ absl::StatusOr<std::string> RenderLimbEps2Figure(const LimbEps2Figure& figure) {
                     svg.substr(5));
   }
 
-  SvgBuilder outer(width, height);
-  outer.Title(figure.title);
-  TextStyle heading;
-  heading.size = 15.0;
-  heading.bold = true;
-  heading.anchor = TextAnchor::kMiddle;
-  outer.Text(width / 2.0, 22.0, figure.title, heading);
-  std::string out = outer.Finish();
-  const std::string closing = "</svg>\n";
-  out.insert(out.size() - closing.size(), panels);
-  return out;
+  return PanelFigure(width, height, figure.title, panels);
 }
 
 }  // namespace cosafe::report

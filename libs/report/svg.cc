@@ -201,6 +201,21 @@ std::string StandaloneSvg(absl::string_view svg) {
   return out;
 }
 
+std::string PanelFigure(double width, double height, const std::string& title,
+                        const std::string& panels) {
+  SvgBuilder outer(width, height);
+  outer.Title(title);
+  TextStyle heading;
+  heading.size = 15.0;
+  heading.bold = true;
+  heading.anchor = TextAnchor::kMiddle;
+  outer.Text(width / 2.0, 22.0, title, heading);
+  std::string out = outer.Finish();
+  const std::string closing = "</svg>\n";
+  out.insert(out.size() - closing.size(), panels);
+  return out;
+}
+
 absl::StatusOr<std::string> InlinableSvg(const std::string& bytes, const std::string& name) {
   const std::string lower = absl::AsciiStrToLower(bytes);
   const size_t start = lower.find("<svg");

@@ -109,6 +109,12 @@ class SvgBuilder {
 // declaration, for writing a standalone .svg file.
 std::string StandaloneSvg(absl::string_view svg);
 
+// A figure of `width` x `height` px: `title` centred at the top (15 px,
+// bold) above `panels`, SVG elements (e.g. nested <svg> panels) placed by
+// the caller.
+std::string PanelFigure(double width, double height, const std::string& title,
+                        const std::string& panels);
+
 // The <svg>...</svg> element of a stored SVG document, for inlining in a
 // report page that has no scripts and must stay so: InvalidArgument naming
 // `name` when it is not an SVG document or has scripts, javascript: URLs,
