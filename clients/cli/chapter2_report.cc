@@ -20,6 +20,8 @@
 #include "libs/experiment/co_safe_eval.h"
 #include "libs/metrics/statistics.h"
 #include "libs/report/html.h"
+#include "libs/experiment/co_safe_approx.h"
+#include "libs/report/co_safe_approx_figure.h"
 #include "libs/report/svg.h"
 
 namespace cosafe::cli {
@@ -636,6 +638,74 @@ report::CoSafeBarFigure CoSafeBars(const std::string& what, const std::string& t
 }
 
 
+// Eq. 2.4's approximation against j's own constraint and the choice of
+// epsilon (Figs. 2.3-2.4): computed from the world itself (no training, no
+// store), the default MeasureEq24Error set-up (3 agents, PD ego, 20 rollouts,
+// seed 1).
+void AddEq24Section(SectionOutput& out, std::map<std::string, std::string>* files) {
+  out.Heading("Eq. 2.4's approximation and the threshold epsilon (thesis Figs. 2.3-2.4)");
+  const experiment::ApproxErrorOptions options;
+  absl::StatusOr<experiment::ApproxErrorResult> r = experiment::MeasureEq24Error(options);
+  if (!r.ok()) {
+    out.Note(absl::StrCat("Not measured: ", r.status().message()));
+    return;
+  }
+  std::vector<std::vector<std::string>> rows;
+  for (const auto& [label, stats] :
+       {std::pair<const char*, const experiment::Eq24ErrorStats*>{
+            "eq. 2.4 as written (one step behind)", &r->thesis},
+        {"same transition (what r_co-safe uses)", &r->same_transition}}) {
+    rows.push_back({label, Fixed(stats->mean_abs_error, 4), Fixed(stats->max_mean_abs_error, 4),
+                    Fixed(stats->max_abs_error, 3), absl::StrCat(stats->samples)});
+  }
+  rows.push_back({"thesis bound", "", "0.001", "0.02", ""});
+  out.AddTable(absl::StrCat("|approximation - truth| over ", options.rollouts,
+                            " rollouts of 3 agents with a PD ego (seed ", options.seed, ")"),
+               {"pairing", "mean |e|", "max over neighbours of mean |e|", "max |e|", "samples"},
+               rows);
+  out.Paragraph(
+      "The truth is neighbour j's own discrete CBF condition with its applied action and the "
+      "ego at constant velocity (j's model). The bound is missed in h units: j's model does not "
+      "see the ego's acceleration (2 m/s^2 x 0.05 s per step), and eq. 2.4 lags one step; both "
+      "shrink with dt (libs/experiment/co_safe_approx.h).");
+  std::vector<std::string> svgs;
+  report::Eq24SeriesFigure series;
+  for (const experiment::Eq24Series& s : r->series) {
+    report::Eq24Panel panel;
+    panel.label = absl::StrCat("Agent ", s.neighbour, " w.r.t. the ego (alpha ", Fixed(s.alpha, 2),
+                               ")");
+    panel.step.assign(s.step.begin(), s.step.end());
+    panel.truth = s.truth;
+    panel.approx = s.approx;
+    series.panels.push_back(std::move(panel));
+  }
+  report::EpsilonSweepFigure sweep;
+  for (const experiment::EpsilonDecisionRates& e : r->thesis.rates) {
+    sweep.epsilon.push_back(e.epsilon);
+    sweep.false_positive_rate.push_back(e.false_positive_rate);
+    sweep.false_negative_rate.push_back(e.false_negative_rate);
+    sweep.mismatch_rate.push_back(e.mismatch_rate);
+  }
+  for (const auto& [name, svg] :
+       {std::pair<const char*, absl::StatusOr<std::string>>{
+            "fig_2_3_eq24_series.svg", report::RenderEq24SeriesFigure(series)},
+        {"fig_2_4_epsilon.svg", report::RenderEpsilonSweepFigure(sweep)}}) {
+    if (!svg.ok()) {
+      out.Note(absl::StrCat(name, " not drawn: ", svg.status().message()));
+      continue;
+    }
+    (*files)[name] = report::StandaloneSvg(*svg);
+    svgs.push_back(*svg);
+  }
+  if (!svgs.empty()) {
+    out.html.AddFigureGroup(std::move(svgs),
+                            "Fig. 2.3: truth (blue) and eq. 2.4 (red) over the rollout with the "
+                            "most active steps, epsilon dashed. Fig. 2.4: decisions of r_co-safe "
+                            "against the truth per epsilon; 0.1 is marked.");
+    out.Paragraph("Figures: fig_2_3_eq24_series.svg, fig_2_4_epsilon.svg");
+  }
+}
+
 absl::StatusOr<Chapter2Report> RenderChapter2Report(services::MetricsReader& reader) {
   COSAFE_ASSIGN_OR_RETURN(const Groups groups, LoadGroups(reader));
   Chapter2Report out;
@@ -672,6 +742,7 @@ absl::StatusOr<Chapter2Report> RenderChapter2Report(services::MetricsReader& rea
       AddExperiment(s < std::size(kStems) ? &kStems[s] : nullptr, g, reader, o, &out.figures);
     }
   }
+  AddEq24Section(o, &out.figures);
   out.index_html = html.Render();
   return out;
 }

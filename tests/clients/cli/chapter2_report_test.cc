@@ -20,6 +20,7 @@
 #include "clients/cli/report_command.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "libs/experiment/co_safe_approx.h"
 #include "libs/report/co_safe_figures.h"
 #include "libs/report/html.h"
 #include "libs/report/svg.h"
@@ -435,8 +436,25 @@ TEST_F(Chapter2ReportTest, EmptyStoreIsAllNotes) {
     EXPECT_THAT(r->chapter2_md, HasSubstr(absl::StrCat("Skipped: no finished runs of experiments ",
                                                        stem, "[_suffix].")));
   }
-  EXPECT_TRUE(r->figures.empty());
+  // Only the figures computed from the world itself (Figs. 2.3-2.4).
+  ASSERT_EQ(r->figures.size(), 2u);
+  EXPECT_EQ(r->figures.count("fig_2_3_eq24_series.svg"), 1u);
+  EXPECT_EQ(r->figures.count("fig_2_4_epsilon.svg"), 1u);
   EXPECT_THAT(r->chapter2_md, Not(HasSubstr("Other co-safe")));
+}
+
+TEST_F(Chapter2ReportTest, Eq24SectionIsTheWorldsMeasuredError) {
+  auto r = RenderChapter2Report(*store_);
+  ASSERT_TRUE(r.ok()) << r.status();
+  auto measured = experiment::MeasureEq24Error(experiment::ApproxErrorOptions{});
+  ASSERT_TRUE(measured.ok()) << measured.status();
+  char row[256];
+  std::snprintf(row, sizeof row, "| eq. 2.4 as written (one step behind) | %.4f | %.4f | %.3f | %lld |",
+                measured->thesis.mean_abs_error, measured->thesis.max_mean_abs_error,
+                measured->thesis.max_abs_error, static_cast<long long>(measured->thesis.samples));
+  EXPECT_THAT(r->chapter2_md, HasSubstr(row));
+  EXPECT_THAT(r->chapter2_md, HasSubstr("| thesis bound |  | 0.001 | 0.02 |  |"));
+  EXPECT_THAT(r->figures.at("fig_2_4_epsilon.svg"), HasSubstr("<svg"));
 }
 
 TEST_F(Chapter2ReportTest, CliChapterFlag) {
