@@ -573,10 +573,11 @@ absl::StatusOr<std::optional<report::CoSafeTrajectoryFigure>> CoSafeTrialFigure(
   const store::Trajectory* joint = FindTrajectory(trajectories, joint_name, episode);
   if (scenario == nullptr || joint == nullptr) return Result();
   const std::string where = absl::StrCat(" (episode ", episode, ")");
-  if (scenario->frame_dim != 6 || scenario->frame_count() < 1) {
+  // 6 values per agent, 7 with a_max_i (runs since the heterogeneous setting).
+  if ((scenario->frame_dim != 6 && scenario->frame_dim != 7) || scenario->frame_count() < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("co_safe/scenario", where, " has frame_dim ", scenario->frame_dim, " and ",
-                     scenario->frame_count(), " frames, expected 6 and >= 1"));
+                     scenario->frame_count(), " frames, expected 6 or 7 and >= 1"));
   }
   const int64_t n = scenario->frame_count();
   if (joint->frame_dim != 2 * n || joint->frame_count() < 1) {

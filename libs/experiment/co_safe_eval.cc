@@ -34,20 +34,21 @@ absl::StatusOr<CoSafeTrial> RunTrial(sim::MultiAgentWorld& world, const CoSafeEv
   sim::StepResult step;
   Eigen::VectorXd action(2);
   while (!world.episode_over()) {
-    const std::string where = absl::StrCat("step ", world.step_count());
     if (ego) {
       action = ego(observation);
       if (action.size() != 2 || !action.allFinite()) {
         return absl::InvalidArgumentError(
-            absl::StrCat(where, ": ego policy must return 2 finite values, got ", action.size(),
-                         action.size() == 2 ? " with a non-finite one" : ""));
+            absl::StrCat("step ", world.step_count(), ": ego policy must return 2 finite values, got ",
+                         action.size(), action.size() == 2 ? " with a non-finite one" : ""));
       }
     } else {
       const Eigen::Vector2d pd = world.PdNominal(0);
       action[0] = pd[0];
       action[1] = pd[1];
     }
-    COSAFE_RETURN_IF_ERROR(core::Annotate(world.Step(action, &step), where));
+    if (absl::Status st = world.Step(action, &step); !st.ok()) {
+      return core::Annotate(st, absl::StrCat("step ", world.step_count()));
+    }
     observation = step.observation;
   }
 

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -27,10 +28,17 @@ sim::MultiAgentWorldOptions StageWorld(const sim::MultiAgentWorldOptions& world,
   return o;
 }
 
-absl::StatusOr<CoSafeEvalResult> Evaluate(const CoSafeRecipeOptions& options, rl::Algorithm* ego) {
+// The evaluation options: eval's trials and seeds in the training world,
+// the ego through its CBF-QP.
+CoSafeEvalOptions EvalOptionsOf(const CoSafeRecipeOptions& options) {
   CoSafeEvalOptions eval = options.eval;
+  eval.world = options.world;
   eval.world.filter_ego = true;
-  return EvaluateCoSafe(eval, EgoPolicyOf(ego));
+  return eval;
+}
+
+absl::StatusOr<CoSafeEvalResult> Evaluate(const CoSafeRecipeOptions& options, rl::Algorithm* ego) {
+  return EvaluateCoSafe(EvalOptionsOf(options), EgoPolicyOf(ego));
 }
 
 }  // namespace
@@ -69,9 +77,7 @@ absl::Status ValidateCoSafeRecipeOptions(const CoSafeRecipeOptions& options) {
     return absl::InvalidArgumentError("progress_every_steps: must be >= 0");
   }
   COSAFE_RETURN_IF_ERROR(core::Annotate(rl::ValidatePpoOptions(options.ppo, options.num_envs), "ppo"));
-  CoSafeEvalOptions eval = options.eval;
-  eval.world.filter_ego = true;
-  return core::Annotate(ValidateCoSafeEvalOptions(eval), "eval");
+  return core::Annotate(ValidateCoSafeEvalOptions(EvalOptionsOf(options)), "eval");
 }
 
 sim::EgoPolicy EgoPolicyOf(rl::Algorithm* ego) {
@@ -83,7 +89,8 @@ sim::EgoPolicy EgoPolicyOf(rl::Algorithm* ego) {
   return [ego, scratch](const Eigen::VectorXd& observation) -> Eigen::VectorXd {
     scratch->obs = observation;
     if (!ego->Act(scratch->obs, /*deterministic=*/true, &scratch->act).ok()) {
-      return Eigen::VectorXd::Zero(2);
+      // Non-finite: the evaluation stops with an error naming the step.
+      return Eigen::VectorXd::Constant(2, std::numeric_limits<double>::quiet_NaN());
     }
     return scratch->act.col(0);
   };
@@ -120,6 +127,7 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
                             rl::TrainContext::Create(env.get(), stage.total_steps));
     COSAFE_RETURN_IF_ERROR(result.ego->BeginTraining(*ctx));
     int64_t next_report = options.progress_every_steps;
+    bool stage_done = false;  // result.train_seconds already counts this stage
     const auto progress = [&](absl::string_view phase) {
       CoSafeProgress p;
       p.phase = std::string(phase);
@@ -133,7 +141,8 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
       p.unsafe_rate = ctx->episodes().unsafe_rate();
       p.mean_length = ctx->episodes().mean_length();
       p.elapsed_seconds = SecondsSince(start);
-      const double train_s = result.train_seconds + SecondsSince(stage_start);
+      const double train_s = stage_done ? result.train_seconds
+                                        : result.train_seconds + SecondsSince(stage_start);
       p.steps_per_second = train_s > 0.0 ? static_cast<double>(p.steps) / train_s : 0.0;
       result.ego->AppendMetrics(&p.metrics);
       return p;
@@ -159,6 +168,7 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
     summary.final_unsafe_rate = ctx->episodes().unsafe_rate();
     result.stages.push_back(summary);
     result.train_seconds += summary.seconds;
+    stage_done = true;
 
     if (static_cast<int>(k) == options.baseline_stage) {
       result.baseline_checkpoint =
@@ -186,7 +196,12 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
     p.steps = steps_before;
     p.total_steps = total;
     p.episodes = episodes_before;
+    p.mean_return = p.success_rate = p.unsafe_rate = p.mean_length =
+        std::numeric_limits<double>::quiet_NaN();
     p.elapsed_seconds = SecondsSince(start);
+    p.steps_per_second = result.train_seconds > 0.0
+                             ? static_cast<double>(steps_before) / result.train_seconds
+                             : 0.0;
     if (!callback(p)) return absl::CancelledError("cancelled before the co-safe evaluation");
   }
   const Clock::time_point eval_start = Clock::now();

@@ -52,7 +52,8 @@ namespace cosafe::experiment {
 // One curriculum stage (§2.4.5).
 struct CoSafeStage {
   std::string name = "train";      // label in progress and metrics
-  int64_t total_steps = 100000;    // env transitions of this stage, >= 1
+  int64_t total_steps = 100000;    // env transitions of this stage, >= 1 (rounded up to whole
+                                   // PPO rollouts of n_steps x num_envs)
   double lambda_progress = 1.0;    // lambda_1 of r_prog, 1/m, finite
   bool use_safety_rewards = false; // add r_safe + r_co-safe
 };
@@ -78,7 +79,8 @@ struct CoSafeRecipeOptions {
   // PPO; seed is overwritten with the recipe seed's PPO stream. Default:
   // PpoOptions with [256, 256, 256] actor and critic (the thesis).
   rl::PpoOptions ppo = DefaultCoSafePpoOptions();
-  // The evaluation (its world is `world` with filter_ego set).
+  // The evaluation's trials, seed and DTW settings; its world is always
+  // `world` with filter_ego set (eval.world is ignored).
   CoSafeEvalOptions eval;
   // Run seed: PPO's streams and the training worlds' episode seeds.
   uint64_t seed = 0;
@@ -91,7 +93,7 @@ struct CoSafeRecipeOptions {
 absl::Status ValidateCoSafeRecipeOptions(const CoSafeRecipeOptions& options);
 
 struct CoSafeProgress {
-  std::string phase;          // "train", "eval_baseline", "eval_co_safe", "done"
+  std::string phase;          // "train", "eval_baseline", "eval_co_safe"
   int stage = 0;              // index of the stage being trained
   std::string stage_name;
   int64_t steps = 0;          // env transitions so far, all stages
@@ -106,8 +108,10 @@ struct CoSafeProgress {
   std::vector<rl::Metric> metrics;  // PPO's latest update
 };
 
-// Return false to cancel: the recipe then stops with Cancelled at the next
-// rollout boundary.
+// Return false to cancel: the recipe then stops with Cancelled after the
+// rollout during which the callback ran (callbacks come every
+// progress_every_steps, at least once per rollout, and before each
+// evaluation).
 using CoSafeCallback = std::function<bool(const CoSafeProgress&)>;
 
 struct CoSafeStageSummary {
@@ -137,8 +141,9 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
                                                    const CoSafeCallback& callback);
 
 // The deterministic policy of a PPO ego as the world's EgoPolicy (borrows
-// `ego`, which must outlive the function; allocation-free per call after
-// the first).
+// `ego`, which must outlive the function; Act's buffers are reused, the
+// returned vector is a copy). A failed Act yields NaN actions, which the
+// evaluation rejects with an error naming the step.
 sim::EgoPolicy EgoPolicyOf(rl::Algorithm* ego);
 
 }  // namespace cosafe::experiment

@@ -5,6 +5,7 @@
 #include "absl/strings/str_cat.h"
 #include "libs/core/status.h"
 #include "libs/experiment/spec_convert.h"
+#include "libs/rl/ppo.h"
 
 namespace cosafe::experiment {
 
@@ -30,6 +31,31 @@ absl::StatusOr<CoSafeRecipeOptions> ToCoSafeRecipeOptions(const v1::ExperimentSp
         "safety.cbf_qp.apply: the co-safe recipe trains the ego unfiltered (thesis §2.4.5) and "
         "filters it at evaluation; training_and_evaluation is not supported");
   }
+  if (spec.safety().mode() == v1::SAFETY_MODE_NONE) {
+    return absl::InvalidArgumentError(
+        "safety.mode: the co-safe recipe evaluates both egos through the ego's CBF-QP "
+        "(thesis §2.5.1); use cbf_qp or leave it unset");
+  }
+  const v1::Evaluation& ev = spec.evaluation();
+  if (ev.has_deterministic() && !ev.deterministic()) {
+    return absl::InvalidArgumentError(
+        "evaluation.deterministic: the co-safe evaluation runs the policy's mean (true)");
+  }
+  if (ev.seeds_size() > 1) {
+    return absl::InvalidArgumentError(
+        "evaluation.seeds: the co-safe evaluation takes one seed (trial k uses seed + k)");
+  }
+  if (ev.every_steps() > 0) {
+    return absl::InvalidArgumentError(
+        "evaluation.every_steps: the co-safe recipe evaluates after its stages only");
+  }
+  if (ev.has_unfiltered_baseline() && ev.unfiltered_baseline()) {
+    return absl::InvalidArgumentError(
+        "evaluation.unfiltered_baseline: the co-safe egos are evaluated filtered only");
+  }
+  if (ev.wrap_size() > 0) {
+    return absl::InvalidArgumentError("evaluation.wrap: Table 3.2 only, not the co-safe recipe");
+  }
   CoSafeRecipeOptions o;
   o.seed = run_seed;
   COSAFE_ASSIGN_OR_RETURN(o.world, ToMultiAgentOptions(spec.environment().multi_agent()));
@@ -46,8 +72,18 @@ absl::StatusOr<CoSafeRecipeOptions> ToCoSafeRecipeOptions(const v1::ExperimentSp
     o.stages.push_back(stage);
   }
   if (spec.has_num_envs()) o.num_envs = spec.num_envs();
-  COSAFE_ASSIGN_OR_RETURN(o.ppo, ToPpoOptions(spec.algorithm().ppo(), 0, o.num_envs));
-  const v1::Evaluation& ev = spec.evaluation();
+  // PpoOptions' (SB3's) defaults with the thesis's networks and the recipe's
+  // rollout shape for the fields the spec leaves unset.
+  const v1::PpoHyperparameters& hp = spec.algorithm().ppo();
+  COSAFE_ASSIGN_OR_RETURN(o.ppo, ToPpoOptions(hp, 0, o.num_envs));
+  const rl::PpoOptions recipe = DefaultCoSafePpoOptions();
+  if (!hp.has_n_steps()) o.ppo.n_steps = recipe.n_steps;
+  if (!hp.has_batch_size()) o.ppo.batch_size = recipe.batch_size;
+  if (hp.policy_hidden_size() == 0) o.ppo.policy_hidden = recipe.policy_hidden;
+  if (hp.value_hidden_size() == 0) o.ppo.value_hidden = recipe.value_hidden;
+  if (absl::Status s = rl::ValidatePpoOptions(o.ppo, o.num_envs); !s.ok()) {
+    return core::Annotate(s, "algorithm.ppo");
+  }
   o.baseline_stage = ev.has_baseline_stage() ? ev.baseline_stage() : 0;
   if (o.baseline_stage >= static_cast<int>(o.stages.size())) {
     return absl::InvalidArgumentError(absl::StrCat(

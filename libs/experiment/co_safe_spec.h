@@ -2,10 +2,9 @@
 // `cosafe run examples/cosafe_2agents.yaml` converts the file into.
 //
 // A spec is a co-safe recipe when its environment is multi_agent and its
-// algorithm is PPO without a checkpoint, with safety mode none or cbf_qp
-// applied at evaluation only (the thesis: the ego trains unfiltered,
-// §2.4.5, and both egos pass their CBF-QP at evaluation, §2.5.1; the
-// recipe always evaluates filtered). Mapping:
+// algorithm is PPO without a checkpoint, with safety mode cbf_qp (or unset;
+// none is refused) applied at evaluation only (the thesis: the ego trains unfiltered,
+// §2.4.5, and both egos pass their CBF-QP at evaluation, §2.5.1). Mapping:
 //   environment.multi_agent        -> world (stages override lambda_1 and
 //                                     the safety rewards)
 //   safety.cbf_qp.slack_weight /
@@ -17,7 +16,12 @@
 //   evaluation.seeds[0]            -> eval.seed (default 1000)
 //   evaluation.solo_reference      -> eval.solo_reference (default true)
 //   num_envs                       -> num_envs (default 8)
-//   algorithm.ppo                  -> ppo (PpoOptions' defaults for unset fields)
+//   algorithm.ppo                  -> ppo (DefaultCoSafePpoOptions' networks,
+//                                     n_steps and batch size, PpoOptions'
+//                                     defaults otherwise, for unset fields)
+// Evaluation fields the recipe has no use for (deterministic false, more
+// than one seed, every_steps, unfiltered_baseline true, wrap) and safety.mode
+// none are refused naming the field, not ignored.
 #pragma once
 
 #include <cstdint>

@@ -69,10 +69,10 @@ absl::Status StoreTrials(MetricsClient& metrics, const std::string& run_id, cons
       store::Trajectory s;
       s.name = "co_safe/scenario";
       s.episode = episode;
-      s.frame_dim = 6;
+      s.frame_dim = 7;
       for (const sim::AgentSpec& a : trial.scenario.agents) {
-        s.frames.insert(s.frames.end(),
-                        {a.start.x(), a.start.y(), a.goal.x(), a.goal.y(), a.d_s, a.alpha});
+        s.frames.insert(s.frames.end(), {a.start.x(), a.start.y(), a.goal.x(), a.goal.y(), a.d_s,
+                                         a.alpha, a.a_max});
       }
       COSAFE_RETURN_IF_ERROR(metrics.PutTrajectory(run_id, s));
     }
@@ -121,9 +121,11 @@ CoSafeThesisFigures ThesisFiguresFor(int num_agents) {
   return {kNaN, kNaN};
 }
 
-absl::Status StoreCoSafeResult(MetricsClient& metrics, const std::string& run_id,
-                               const experiment::CoSafeRecipeOptions& options,
-                               const experiment::CoSafeRecipeResult& result, int max_trials) {
+namespace {
+
+absl::Status StoreUnflushed(MetricsClient& metrics, const std::string& run_id,
+                            const experiment::CoSafeRecipeOptions& options,
+                            const experiment::CoSafeRecipeResult& result, int max_trials) {
   const int64_t step = result.train_steps;
   PointBuffer points;
   AddEval("co_safe", result.co_safe, step, &points);
@@ -196,7 +198,18 @@ absl::Status StoreCoSafeResult(MetricsClient& metrics, const std::string& run_id
                                                "application/x-cosafe-checkpoint",
                                                nn::EncodeCheckpoint(result.baseline_checkpoint)));
   }
-  return metrics.Flush();
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status StoreCoSafeResult(MetricsClient& metrics, const std::string& run_id,
+                               const experiment::CoSafeRecipeOptions& options,
+                               const experiment::CoSafeRecipeResult& result, int max_trials) {
+  // The metric points already queued are flushed even when a later write fails.
+  const absl::Status stored = StoreUnflushed(metrics, run_id, options, result, max_trials);
+  const absl::Status flushed = metrics.Flush();
+  return stored.ok() ? flushed : stored;
 }
 
 }  // namespace cosafe::services

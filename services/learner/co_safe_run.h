@@ -19,7 +19,7 @@
 //            stage/<k>/final_mean_return|success_rate|unsafe_rate|seconds;
 //            time/train_seconds, time/eval_seconds
 //   trajectories (at most `max_trials` trials):
-//            co_safe/scenario  episode k: N frames (start x, y, goal x, y, D_s, alpha)
+//            co_safe/scenario  episode k: N frames (start x, y, goal x, y, D_s, alpha, a_max)
 //            co_safe/<v>/joint episode k: frames of 2N (x, y per agent) per step
 //            co_safe/<v>/solo/<i> episode k: frames (x, y) of agent i alone
 //   artifacts co_safe_table.md, fig_trajectories_<v>.svg (trial 0),

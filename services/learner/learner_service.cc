@@ -463,9 +463,10 @@ absl::Status LearnerService::ExecuteCoSafe(Run& run) {
     p.safety_rate = 1.0 - c.unsafe_rate;
     p.steps_per_second = c.steps_per_second;
     p.elapsed_seconds = SecondsSince(start);
-    p.eta_seconds = c.steps_per_second > 0.0
-                        ? static_cast<double>(c.total_steps - c.steps) / c.steps_per_second
-                        : std::numeric_limits<double>::quiet_NaN();
+    p.eta_seconds =
+        c.steps_per_second > 0.0
+            ? static_cast<double>(std::max<int64_t>(c.total_steps - c.steps, 0)) / c.steps_per_second
+            : std::numeric_limits<double>::quiet_NaN();
     if (c.phase == "train" && log_status.ok()) {
       PointBuffer points;
       const std::string stage = absl::StrCat("train/", c.stage_name, "/");
@@ -487,6 +488,7 @@ absl::Status LearnerService::ExecuteCoSafe(Run& run) {
   COSAFE_ASSIGN_OR_RETURN(const experiment::CoSafeRecipeResult result,
                           experiment::RunCoSafeRecipe(opts, on_progress));
   COSAFE_RETURN_IF_ERROR(log_status);
+  if (run.cancel) return absl::CancelledError("cancelled after the evaluation");
   return StoreCoSafeResult(*metrics_, run_id, opts, result, options_.eval_trajectories);
 }
 

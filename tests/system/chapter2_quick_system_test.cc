@@ -88,6 +88,11 @@ TEST(Chapter2QuickSystemTest, CoSafeEgoDisturbsItsNeighbourLessThanTheBaseline) 
         "checkpoints/baseline.ckpt"}) {
     EXPECT_EQ(names.count(name), 1u) << name;
   }
+  auto scenario = (*store)->GetTrajectory(id, "co_safe/scenario", 0);
+  ASSERT_TRUE(scenario.ok()) << scenario.status();
+  EXPECT_EQ(scenario->frame_dim, 7);
+  EXPECT_EQ(scenario->frame_count(), 2);
+  EXPECT_EQ(scenario->frames[6], 2.0);  // agent 0's a_max
   auto joint = (*store)->GetTrajectory(id, "co_safe/co_safe/joint", 0);
   ASSERT_TRUE(joint.ok()) << joint.status();
   EXPECT_EQ(joint->frame_dim, 4);

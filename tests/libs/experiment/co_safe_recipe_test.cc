@@ -144,6 +144,43 @@ TEST(CoSafeRecipeTest, BaselineCheckpointActsLikeStageOnesPolicy) {
   EXPECT_EQ(a1, a2);
 }
 
+TEST(CoSafeRecipeTest, UnsetPpoFieldsTakeTheThesisNetworks) {
+  LoadOptions o;
+  o.overrides = {"algorithm.ppo={}"};
+  auto spec = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/cosafe_2agents.yaml", o);
+  ASSERT_TRUE(spec.ok()) << spec.status();
+  auto r = ToCoSafeRecipeOptions(spec->spec, 0);
+  ASSERT_TRUE(r.ok()) << r.status();
+  const rl::PpoOptions d = DefaultCoSafePpoOptions();
+  EXPECT_EQ(r->ppo.policy_hidden, (std::vector<int>{256, 256, 256}));
+  EXPECT_EQ(r->ppo.value_hidden, d.value_hidden);
+  EXPECT_EQ(r->ppo.n_steps, 1024);
+  EXPECT_EQ(r->ppo.batch_size, 256);
+  EXPECT_EQ(r->ppo.n_epochs, rl::PpoOptions{}.n_epochs);
+}
+
+TEST(CoSafeRecipeTest, FailingPolicyIsAnEvaluationErrorNotAStandingEgo) {
+  sim::MultiAgentWorldOptions w;
+  auto world = sim::MultiAgentWorld::Create(w);
+  ASSERT_TRUE(world.ok());
+  rl::PpoOptions p = Tiny().ppo;
+  auto ppo = rl::Ppo::Create((*world)->observation_space(), (*world)->action_space(), p);
+  ASSERT_TRUE(ppo.ok());
+  const sim::EgoPolicy policy = EgoPolicyOf(ppo->get());
+  const Eigen::VectorXd wrong = Eigen::VectorXd::Zero(3);  // not the observation's size
+  const Eigen::VectorXd a = policy(wrong);
+  ASSERT_EQ(a.size(), 2);
+  EXPECT_FALSE(a.allFinite());
+  const Eigen::VectorXd ok = policy(Eigen::VectorXd::Constant((*world)->observation_dim(), 0.5));
+  EXPECT_TRUE(ok.allFinite());
+  CoSafeEvalOptions eval;
+  eval.trials = 1;
+  const sim::EgoPolicy broken = [&](const Eigen::VectorXd&) { return policy(wrong); };
+  auto r = EvaluateCoSafe(eval, broken);
+  EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << r.status();
+  EXPECT_THAT(r.status().message(), HasSubstr("step 0"));
+}
+
 TEST(CoSafeRecipeTest, CallbackCancels) {
   int calls = 0;
   auto r = RunCoSafeRecipe(Tiny(), [&](const CoSafeProgress&) { return ++calls < 2; });
@@ -185,6 +222,18 @@ TEST(CoSafeSpecTest, OtherSpecsAndUnsupportedSettingsAreRefused) {
                                train_filtered);
   ASSERT_TRUE(filtered.ok()) << filtered.status();
   EXPECT_TRUE(absl::IsUnimplemented(ToCoSafeRecipeOptions(filtered->spec, 0).status()));
+  for (const char* bad : {"safety={mode: none}", "evaluation.deterministic=false",
+                          "evaluation.seeds=[1, 2]", "evaluation.every_steps=1000",
+                          "evaluation.unfiltered_baseline=true"}) {
+    LoadOptions o;
+    o.overrides = {bad};
+    auto spec = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/cosafe_2agents.yaml", o);
+    ASSERT_TRUE(spec.ok()) << bad << ": " << spec.status();
+    const std::string field = std::string(bad).substr(0, std::string(bad).find('='));
+    const absl::Status st = ToCoSafeRecipeOptions(spec->spec, 0).status();
+    EXPECT_TRUE(absl::IsInvalidArgument(st)) << bad << ": " << st;
+    EXPECT_THAT(st.message(), HasSubstr(field)) << bad;
+  }
   LoadOptions bad_stage;
   bad_stage.overrides = {"evaluation.baseline_stage=2"};
   auto bad = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/cosafe_2agents.yaml", bad_stage);
