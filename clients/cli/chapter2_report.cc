@@ -528,18 +528,6 @@ bool IsCoSafeRun(const std::map<std::string, std::string>& tags,
   return latest.count("cosafe/co_safe/total_dtw_mean") > 0;
 }
 
-std::optional<CoSafeThesisReduction> ThesisReduction(int num_agents) {
-  if (num_agents == 2) {
-    return CoSafeThesisReduction{experiment::kThesisDtwReduction2Agents,
-                                 experiment::kThesisTocReduction2Agents, "Fig. 2.8"};
-  }
-  if (num_agents == 4) {
-    return CoSafeThesisReduction{experiment::kThesisDtwReduction4Agents,
-                                 experiment::kThesisTocReduction4Agents, "Fig. 2.10"};
-  }
-  return std::nullopt;
-}
-
 std::string ChangeText(double reduction_percent) {
   if (!std::isfinite(reduction_percent)) return kNone;
   char buf[64];

@@ -44,6 +44,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "libs/experiment/co_safe_eval.h"
 #include "libs/report/co_safe_figures.h"
 #include "libs/store/metrics_store.h"
 #include "services/metrics_store/metrics_reader.h"
@@ -80,13 +81,9 @@ CoSafeRunResult CoSafeResultFromMetrics(const std::map<std::string, double>& lat
 bool IsCoSafeRun(const std::map<std::string, std::string>& tags,
                  const std::map<std::string, double>& latest);
 
-// The thesis's reductions (§2.5.2) for N agents: {64.1, 24.1} for 2,
-// {44.7, 28.4} for 4; nullopt otherwise ("beyond the thesis").
-struct CoSafeThesisReduction {
-  double dtw_percent = 0, toc_percent = 0;
-  const char* figure = "";  // "Fig. 2.8" / "Fig. 2.10"
-};
-std::optional<CoSafeThesisReduction> ThesisReduction(int num_agents);
+// The thesis's reductions (§2.5.2) for N agents (libs/experiment/co_safe_eval.h).
+using experiment::CoSafeThesisReduction;
+using experiment::ThesisReduction;
 
 // "−64.1 %" for a reduction of 64.1 %, "+3.0 %" for an increase; "—" for NaN.
 std::string ChangeText(double reduction_percent);

@@ -251,4 +251,16 @@ std::string CoSafeTableMarkdown(const std::string& title, const CoSafeEvalResult
   return out;
 }
 
+std::optional<CoSafeThesisReduction> ThesisReduction(int num_agents) {
+  if (num_agents == 2) {
+    return CoSafeThesisReduction{kThesisDtwReduction2Agents, kThesisTocReduction2Agents,
+                                 "Fig. 2.8"};
+  }
+  if (num_agents == 4) {
+    return CoSafeThesisReduction{kThesisDtwReduction4Agents, kThesisTocReduction4Agents,
+                                 "Fig. 2.10"};
+  }
+  return std::nullopt;
+}
+
 }  // namespace cosafe::experiment

@@ -57,6 +57,7 @@
 
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -72,6 +73,14 @@ inline constexpr double kThesisDtwReduction2Agents = 64.1;  // %
 inline constexpr double kThesisTocReduction2Agents = 24.1;  // %
 inline constexpr double kThesisDtwReduction4Agents = 44.7;  // %
 inline constexpr double kThesisTocReduction4Agents = 28.4;  // %
+
+// The thesis's reductions for N agents: the constants above for 2 (Fig.
+// 2.8) and 4 (Fig. 2.10); nullopt otherwise ("beyond the thesis").
+struct CoSafeThesisReduction {
+  double dtw_percent = 0, toc_percent = 0;
+  const char* figure = "";  // "Fig. 2.8" / "Fig. 2.10"
+};
+std::optional<CoSafeThesisReduction> ThesisReduction(int num_agents);
 
 // Which path is the ego's DTW reference (see the file comment).
 enum class EgoSoloReference {

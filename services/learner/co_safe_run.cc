@@ -111,16 +111,6 @@ absl::Status PutSvg(MetricsClient& metrics, const std::string& run_id, const std
 
 }  // namespace
 
-CoSafeThesisFigures ThesisFiguresFor(int num_agents) {
-  if (num_agents == 2) {
-    return {experiment::kThesisDtwReduction2Agents, experiment::kThesisTocReduction2Agents};
-  }
-  if (num_agents == 4) {
-    return {experiment::kThesisDtwReduction4Agents, experiment::kThesisTocReduction4Agents};
-  }
-  return {kNaN, kNaN};
-}
-
 namespace {
 
 absl::Status StoreUnflushed(MetricsClient& metrics, const std::string& run_id,
@@ -157,11 +147,13 @@ absl::Status StoreUnflushed(MetricsClient& metrics, const std::string& run_id,
 
   const int n = options.world.num_agents;
   if (result.has_baseline) {
-    const CoSafeThesisFigures thesis = ThesisFiguresFor(n);
+    const std::optional<experiment::CoSafeThesisReduction> thesis =
+        experiment::ThesisReduction(n);
     COSAFE_RETURN_IF_ERROR(metrics.PutArtifact(
         run_id, "co_safe_table.md", "text/markdown",
         experiment::CoSafeTableMarkdown(absl::StrCat(n, " agents"), result.baseline,
-                                        result.co_safe, thesis.dtw_percent, thesis.toc_percent)));
+                                        result.co_safe, thesis ? thesis->dtw_percent : kNaN,
+                                        thesis ? thesis->toc_percent : kNaN)));
     std::vector<std::string> agents;
     for (int i = 0; i < n; ++i) agents.push_back(i == 0 ? "ego" : absl::StrCat("agent ", i));
     report::CoSafeBarFigure dtw{absl::StrCat("DTW per agent, ", n, " agents"), agents,

@@ -35,13 +35,6 @@
 
 namespace cosafe::services {
 
-// Thesis figures for the table (NaN = none): percentage reductions of total
-// DTW and ToC of §2.5.2 (64.1 / 24.1 for 2 agents, 44.7 / 28.4 for 4).
-struct CoSafeThesisFigures {
-  double dtw_percent = 0.0;
-  double toc_percent = 0.0;
-};
-CoSafeThesisFigures ThesisFiguresFor(int num_agents);
 
 absl::Status StoreCoSafeResult(MetricsClient& metrics, const std::string& run_id,
                                const experiment::CoSafeRecipeOptions& options,
