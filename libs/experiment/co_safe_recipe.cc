@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "libs/core/random.h"
 #include "libs/core/status.h"
+#include "libs/experiment/policy_eval.h"
 #include "libs/sim/vec_env.h"
 
 namespace cosafe::experiment {
@@ -81,18 +82,13 @@ absl::Status ValidateCoSafeRecipeOptions(const CoSafeRecipeOptions& options) {
 }
 
 sim::EgoPolicy EgoPolicyOf(rl::Algorithm* ego) {
-  struct Scratch {
-    Eigen::MatrixXd obs;
-    Eigen::MatrixXd act;
-  };
-  auto scratch = std::make_shared<Scratch>();
-  return [ego, scratch](const Eigen::VectorXd& observation) -> Eigen::VectorXd {
-    scratch->obs = observation;
-    if (!ego->Act(scratch->obs, /*deterministic=*/true, &scratch->act).ok()) {
+  return [act = ActionFnOf(ego, /*deterministic=*/true)](const Eigen::VectorXd& observation) {
+    Eigen::VectorXd action(2);
+    if (!act(observation, &action).ok()) {
       // Non-finite: the evaluation stops with an error naming the step.
-      return Eigen::VectorXd::Constant(2, std::numeric_limits<double>::quiet_NaN());
+      action.setConstant(std::numeric_limits<double>::quiet_NaN());
     }
-    return scratch->act.col(0);
+    return action;
   };
 }
 
