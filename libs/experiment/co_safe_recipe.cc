@@ -20,10 +20,10 @@ double SecondsSince(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-sim::MultiAgentWorldOptions StageWorld(const sim::MultiAgentWorldOptions& world,
+sim::MultiAgentWorldOptions StageWorld(const CoSafeRecipeOptions& options,
                                        const CoSafeStage& stage) {
-  sim::MultiAgentWorldOptions o = world;
-  o.filter_ego = false;
+  sim::MultiAgentWorldOptions o = options.world;
+  o.filter_ego = options.filter_ego_in_training;
   o.lambda_progress = stage.lambda_progress;
   o.use_safety_rewards = stage.use_safety_rewards;
   return o;
@@ -64,7 +64,7 @@ absl::Status ValidateCoSafeRecipeOptions(const CoSafeRecipeOptions& options) {
       return absl::InvalidArgumentError(
           absl::StrCat("stages[", k, "].lambda_progress: must be finite"));
     }
-    COSAFE_RETURN_IF_ERROR(core::Annotate(sim::MultiAgentWorld::Create(StageWorld(options.world, s)).status(),
+    COSAFE_RETURN_IF_ERROR(core::Annotate(sim::MultiAgentWorld::Create(StageWorld(options, s)).status(),
                                           absl::StrCat("stages[", k, "] world")));
   }
   if (options.baseline_stage < -1 ||
@@ -113,7 +113,7 @@ absl::StatusOr<CoSafeRecipeResult> RunCoSafeRecipe(const CoSafeRecipeOptions& op
     COSAFE_ASSIGN_OR_RETURN(
         std::unique_ptr<sim::VecEnv> env,
         sim::VecEnv::Create(sim::EnvFactoryFor<sim::MultiAgentWorld>(
-                                StageWorld(options.world, stage)),
+                                StageWorld(options, stage)),
                             vec_options));
     if (result.ego == nullptr) {
       COSAFE_ASSIGN_OR_RETURN(result.ego, rl::Ppo::Create(env->observation_space(),

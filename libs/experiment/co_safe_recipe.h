@@ -10,8 +10,9 @@
 // (§2.4.3, eq. 2.4) when stages[k].use_safety_rewards; each stage continues
 // the same agent (networks, optimiser state, log-std). The thesis: stage 1
 // goal reaching only (lambda_1 = 1), stage 2 all rewards (lambda_1 = 10).
-// During training the ego is unfiltered (§2.4.5: filter_ego is forced
-// false), the neighbours are PD-CBF agents.
+// During training the ego is unfiltered (§2.4.5; filter_ego_in_training
+// passes its actions through its CBF-QP too, an ablation beyond the
+// thesis), the neighbours are PD-CBF agents.
 //
 // Baseline (Figs. 2.6(a), 2.9(a)). The ego policy at the end of stage
 // `baseline_stage` (default 0: the goal-reaching stage, trained without the
@@ -64,7 +65,7 @@ rl::PpoOptions DefaultCoSafePpoOptions();
 
 struct CoSafeRecipeOptions {
   // The training world; each stage overrides lambda_progress and
-  // use_safety_rewards, filter_ego is forced false. Default: the world's.
+  // use_safety_rewards, filter_ego is filter_ego_in_training. Default: the world's.
   sim::MultiAgentWorldOptions world;
   // In order, >= 1. Default: the thesis's two stages at 5M steps each.
   std::vector<CoSafeStage> stages = {
@@ -74,6 +75,9 @@ struct CoSafeRecipeOptions {
   // The stage whose final policy is the baseline ego, in [0, stages) or -1
   // for none (then only the co-safe ego is evaluated); default 0.
   int baseline_stage = 0;
+  // Pass the ego's training actions through its CBF-QP; default false (the
+  // thesis, §2.4.5: unfiltered during training).
+  bool filter_ego_in_training = false;
   // Worlds stepped together, >= 1; default 8.
   int num_envs = 8;
   // PPO; seed is overwritten with the recipe seed's PPO stream. Default:

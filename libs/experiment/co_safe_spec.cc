@@ -26,11 +26,6 @@ absl::StatusOr<CoSafeRecipeOptions> ToCoSafeRecipeOptions(const v1::ExperimentSp
         "and safety.mode none or cbf_qp");
   }
   const v1::CbfQpFilter& cbf = spec.safety().cbf_qp();
-  if (cbf.apply() == v1::FILTER_PHASE_TRAINING_AND_EVALUATION) {
-    return absl::UnimplementedError(
-        "safety.cbf_qp.apply: the co-safe recipe trains the ego unfiltered (thesis §2.4.5) and "
-        "filters it at evaluation; training_and_evaluation is not supported");
-  }
   if (spec.safety().mode() == v1::SAFETY_MODE_NONE) {
     return absl::InvalidArgumentError(
         "safety.mode: the co-safe recipe evaluates both egos through the ego's CBF-QP "
@@ -59,6 +54,7 @@ absl::StatusOr<CoSafeRecipeOptions> ToCoSafeRecipeOptions(const v1::ExperimentSp
   CoSafeRecipeOptions o;
   o.seed = run_seed;
   COSAFE_ASSIGN_OR_RETURN(o.world, ToMultiAgentOptions(spec.environment().multi_agent()));
+  o.filter_ego_in_training = cbf.apply() == v1::FILTER_PHASE_TRAINING_AND_EVALUATION;
   if (cbf.has_slack_weight()) o.world.slack_weight = cbf.slack_weight();
   if (cbf.has_responsibility()) o.world.neighbour_responsibility = cbf.responsibility();
   o.stages.clear();

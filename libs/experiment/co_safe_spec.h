@@ -3,10 +3,13 @@
 //
 // A spec is a co-safe recipe when its environment is multi_agent and its
 // algorithm is PPO without a checkpoint, with safety mode cbf_qp (or unset;
-// none is refused) applied at evaluation only (the thesis: the ego trains unfiltered,
-// §2.4.5, and both egos pass their CBF-QP at evaluation, §2.5.1). Mapping:
+// none is refused); the thesis trains the ego unfiltered (§2.4.5) and both
+// egos pass their CBF-QP at evaluation (§2.5.1). Mapping:
 //   environment.multi_agent        -> world (stages override lambda_1 and
 //                                     the safety rewards)
+//   safety.cbf_qp.apply           -> filter_ego_in_training
+//                                     (training_and_evaluation; default
+//                                     evaluation only)
 //   safety.cbf_qp.slack_weight /
 //   responsibility                 -> world.slack_weight /
 //                                     neighbour_responsibility
@@ -37,8 +40,7 @@ bool IsCoSafeRecipeSpec(const ::cosafe::experiment::v1::ExperimentSpec& spec);
 
 // The recipe options of one run of `spec` with seed `run_seed`.
 // InvalidArgument naming the spec path when a value is out of range or the
-// spec is not a co-safe recipe; Unimplemented for a CBF-QP applied during
-// training.
+// spec is not a co-safe recipe.
 absl::StatusOr<CoSafeRecipeOptions> ToCoSafeRecipeOptions(
     const ::cosafe::experiment::v1::ExperimentSpec& spec, uint64_t run_seed);
 

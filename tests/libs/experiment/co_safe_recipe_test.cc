@@ -3,7 +3,7 @@
 // baseline snapshot and the final ego on the same trials, reports progress,
 // can be cancelled, and is deterministic; the baseline checkpoint acts like
 // the policy at the end of stage 1. The spec of examples/cosafe_2agents.yaml
-// converts to the thesis's set-up.
+// converts to the thesis's set-up; the ego can also be filtered in training.
 #include "libs/experiment/co_safe_recipe.h"
 
 #include <string>
@@ -181,6 +181,16 @@ TEST(CoSafeRecipeTest, FailingPolicyIsAnEvaluationErrorNotAStandingEgo) {
   EXPECT_THAT(r.status().message(), HasSubstr("step 0"));
 }
 
+TEST(CoSafeRecipeTest, EgoFilteredInTrainingTrainsOnOtherRollouts) {
+  CoSafeRecipeOptions filtered = Tiny();
+  filtered.filter_ego_in_training = true;
+  auto a = RunCoSafeRecipe(filtered, nullptr);
+  auto b = RunCoSafeRecipe(Tiny(), nullptr);
+  ASSERT_TRUE(a.ok() && b.ok()) << a.status() << b.status();
+  EXPECT_NE(a->co_safe.trials[0].joint[0], b->co_safe.trials[0].joint[0]);
+  EXPECT_FALSE(Tiny().filter_ego_in_training);  // the thesis's default
+}
+
 TEST(CoSafeRecipeTest, CallbackCancels) {
   int calls = 0;
   auto r = RunCoSafeRecipe(Tiny(), [&](const CoSafeProgress&) { return ++calls < 2; });
@@ -221,7 +231,9 @@ TEST(CoSafeSpecTest, OtherSpecsAndUnsupportedSettingsAreRefused) {
   auto filtered = LoadSpecFile(std::string(COSAFE_EXAMPLES_DIR) + "/cosafe_2agents.yaml",
                                train_filtered);
   ASSERT_TRUE(filtered.ok()) << filtered.status();
-  EXPECT_TRUE(absl::IsUnimplemented(ToCoSafeRecipeOptions(filtered->spec, 0).status()));
+  auto filtered_options = ToCoSafeRecipeOptions(filtered->spec, 0);
+  ASSERT_TRUE(filtered_options.ok()) << filtered_options.status();
+  EXPECT_TRUE(filtered_options->filter_ego_in_training);
   for (const char* bad : {"safety={mode: none}", "evaluation.deterministic=false",
                           "evaluation.seeds=[1, 2]", "evaluation.every_steps=1000",
                           "evaluation.unfiltered_baseline=true"}) {
