@@ -1,3 +1,8 @@
+# The limb's serial protocol and firmware guard: C99, shared with the
+# firmware (clients/limb_firmware), so it has its own CMakeLists.
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/limb_protocol/CMakeLists.txt)
+  add_subdirectory(limb_protocol)
+endif()
 # Pure libraries, in dependency order (a folder without sources yet is
 # skipped, so a library can land header by header).
 foreach(lib core safety sim metrics nn rl store transport experiment report)

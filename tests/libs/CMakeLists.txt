@@ -1,4 +1,4 @@
-foreach(lib core safety sim metrics nn rl store transport experiment report)
+foreach(lib limb_protocol core safety sim metrics nn rl store transport experiment report)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt AND TARGET cosafe::${lib})
     add_subdirectory(${lib})
   endif()
