@@ -21,6 +21,9 @@ PACKAGES=(
   libsqlite3-dev sqlite3
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # the limb firmware (ATmega328P), its simulator (firmware in the loop)
+  # and the fuzzers of the serial protocol (libFuzzer ships with clang)
+  gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev clang
   # network namespaces for DDS tests
   iproute2 util-linux
   # validates docker-compose.yml without a Docker engine (tests/deploy)

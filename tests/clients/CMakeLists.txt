@@ -1,4 +1,4 @@
-foreach(d cli report python)
+foreach(d cli report python limb_firmware limb_emulator)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${d}/CMakeLists.txt)
     add_subdirectory(${d})
   endif()
