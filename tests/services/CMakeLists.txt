@@ -1,4 +1,4 @@
-foreach(svc common env_sim policy_server safety_filter learner embedded metrics_store cluster)
+foreach(svc common env_sim policy_server safety_filter learner embedded metrics_store cluster limb_gateway)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${svc}/CMakeLists.txt)
     add_subdirectory(${svc})
   endif()
