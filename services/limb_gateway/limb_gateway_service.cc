@@ -307,14 +307,21 @@ struct LimbGatewayService::Impl {
     }
     port = std::move(*opened);
     LimbDecoderInit(&decoder);
+    // HELLO is repeated every 250 ms: opening a real UNO's port resets it
+    // (DTR) into its bootloader for about 1.5 s, and bytes sent before the
+    // firmware's UART is up are lost.
     LimbMessage hello{};
     hello.type = LIMB_MSG_HELLO;
-    hello.seq = tx_seq++;
     hello.body.hello.nonce = static_cast<uint32_t>(now ^ (now >> 32));
-    if (!SendFrame(hello)) return;
     const int64_t deadline = now + absl::ToInt64Nanoseconds(options.handshake_timeout);
+    int64_t next_hello = now;
     std::array<uint8_t, 256> buf{};
     while (port && NowNs() < deadline) {
+      if (NowNs() >= next_hello) {
+        hello.seq = tx_seq++;
+        if (!SendFrame(hello)) return;
+        next_hello = NowNs() + 250 * kMs;
+      }
       absl::StatusOr<size_t> n = port->Read(buf, absl::Milliseconds(10));
       if (!n.ok()) {
         port.reset();

@@ -100,7 +100,9 @@ struct LimbGatewayOptions {
   double decision_period_s = 0.1;    // s, > 0; default 0.1; held commands re-filtered at this period
   uint32_t max_command_timeout_ms = 1000;  // ms, 1..10000; default 1000; longer timeouts are clamped
   uint16_t firmware_timeout_ms = 200;      // ms, 1..1000; default 200; COMMAND timeout sent to the firmware
-  absl::Duration handshake_timeout = absl::Milliseconds(500);  // HELLO -> DEVICE_INFO, > 0
+  // HELLO (repeated every 250 ms) -> DEVICE_INFO, > 0; default 2.5 s (a
+  // real UNO resets into its bootloader for ~1.5 s when the port opens).
+  absl::Duration handshake_timeout = absl::Milliseconds(2500);
   absl::Duration reconnect_period = absl::Milliseconds(200);   // between reopen attempts, > 0
   int sensor_timeout_periods = 5;    // sensor periods without a sample = fault, >= 2; default 5
   int rate_window = 5;               // samples in the rate fit, 2..16; default 5

@@ -144,6 +144,7 @@ int main(int argc, char** argv) {
   app.add_flag("--allow-unfiltered-sequences", f.allow_unfiltered,
                "allow RunSequence(filtered = false): emulators only, never on a lab limb");
   CLI11_PARSE(app, argc, argv);
+  common.run_id = f.run_id;  // the DDS key; the gateway serves one limb, not a learner's run
 
   return RunServiceMain("cosafe-limb-gateway", common, [&](cosafe::transport::Bus* bus)
                                                            -> absl::StatusOr<ServiceLaunch> {

@@ -32,6 +32,18 @@ if(TARGET cosafe)
   target_compile_definitions(system_chapter2_quick_system_test PRIVATE
     COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BINARY="$<TARGET_FILE:cosafe>")
   add_dependencies(system_chapter2_quick_system_test cosafe)
+  # The soft limb on the lab PC, emulated: Q_safe trained in process, emulator, gateway, diamond over gRPC.
+  if(TARGET cosafe-limb-gateway AND TARGET cosafe-limb-emulator)
+    cosafe_test(system_limb_gateway_system_test
+      SOURCES limb_gateway_system_test.cc
+      DEPS cosafe::experiment cosafe::nn cosafe::store cosafe::core cosafe::grpc_proto gRPC::grpc++
+      LABELS system TIMEOUT 600)
+    target_compile_definitions(system_limb_gateway_system_test PRIVATE
+      COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BINARY="$<TARGET_FILE:cosafe>"
+      COSAFE_GATEWAY_BINARY="$<TARGET_FILE:cosafe-limb-gateway>"
+      COSAFE_EMULATOR_BINARY="$<TARGET_FILE:cosafe-limb-emulator>")
+    add_dependencies(system_limb_gateway_system_test cosafe cosafe-limb-gateway cosafe-limb-emulator)
+  endif()
   cosafe_test(system_cosafe_run_system_test
     SOURCES cosafe_run_system_test.cc
     DEPS cosafe::store cosafe::core
