@@ -27,3 +27,4 @@ if(TARGET cosafe::policy_server_service AND TARGET cosafe::safety_filter_service
   target_compile_definitions(cosafe-bench PRIVATE COSAFE_BENCH_SERVICES=1)
 endif()
 add_subdirectory(loop)
+add_subdirectory(limb)

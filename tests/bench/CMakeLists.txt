@@ -21,3 +21,15 @@ cosafe_test(bench_loop_bench_system_test
 target_compile_definitions(bench_loop_bench_system_test PRIVATE
   COSAFE_LOOP_BENCH="$<TARGET_FILE:cosafe-loop-bench>")
 add_dependencies(bench_loop_bench_system_test cosafe-loop-bench)
+
+# cosafe-limb-latency-bench (bench/limb): sensor-to-command latency through
+# the limb gateway over DDS, both vendors (system, inside netns-run).
+if(TARGET cosafe::limb_gateway_service AND TARGET cosafe::limb_emulator AND TARGET cosafe::experiment)
+  cosafe_test(bench_limb_latency_bench_system_test
+    SOURCES limb_latency_bench_system_test.cc
+    DEPS cosafe::core
+    LABELS system NETNS TIMEOUT 120)
+  target_compile_definitions(bench_limb_latency_bench_system_test PRIVATE
+    COSAFE_LIMB_LATENCY_BENCH="$<TARGET_FILE:cosafe-limb-latency-bench>")
+  add_dependencies(bench_limb_latency_bench_system_test cosafe-limb-latency-bench)
+endif()
