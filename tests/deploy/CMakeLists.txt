@@ -32,3 +32,15 @@ if(TARGET cosafe-health AND TARGET cosafe-metrics-store)
     LABELS system TIMEOUT 600
     ENVIRONMENT "COSAFE_SOURCE_DIR=${PROJECT_SOURCE_DIR};COSAFE_BUILD_DIR=${PROJECT_BINARY_DIR}")
 endif()
+
+# deploy/limb (the lab PC of the soft limb): the udev rule, the systemd unit
+# and the gateway's config file, read by the gateway binary of this build.
+if(TARGET cosafe-limb-gateway)
+  cosafe_test(deploy_limb_deploy_test
+    SOURCES limb_deploy_test.cc
+    LABELS unit TIMEOUT 60)
+  target_compile_definitions(deploy_limb_deploy_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    COSAFE_LIMB_GATEWAY_BINARY="$<TARGET_FILE:cosafe-limb-gateway>")
+  add_dependencies(deploy_limb_deploy_test cosafe-limb-gateway)
+endif()
