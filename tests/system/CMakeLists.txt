@@ -43,6 +43,11 @@ if(TARGET cosafe)
       COSAFE_GATEWAY_BINARY="$<TARGET_FILE:cosafe-limb-gateway>"
       COSAFE_EMULATOR_BINARY="$<TARGET_FILE:cosafe-limb-emulator>")
     add_dependencies(system_limb_gateway_system_test cosafe cosafe-limb-gateway cosafe-limb-emulator)
+    if(TARGET cosafe-limb-fil AND COSAFE_LIMB_FIRMWARE_ELF)
+      target_compile_definitions(system_limb_gateway_system_test PRIVATE
+        COSAFE_FIL_BINARY="$<TARGET_FILE:cosafe-limb-fil>" COSAFE_FIRMWARE_ELF="${COSAFE_LIMB_FIRMWARE_ELF}")
+      add_dependencies(system_limb_gateway_system_test cosafe-limb-fil limb_firmware)
+    endif()
   endif()
   cosafe_test(system_cosafe_run_system_test
     SOURCES cosafe_run_system_test.cc

@@ -93,46 +93,103 @@ int64_t WallMs() {
       .count();
 }
 
-TEST(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGatewayLeavesTheCoilsOff) {
-  char tmpl[] = "/tmp/cosafe-limb-sys-XXXXXX";
-  ASSERT_NE(::mkdtemp(tmpl), nullptr);
-  const std::string dir = tmpl;
-
-  // 1. Q_safe and eps2 from the soft-limb experiment's quick variant, run
-  // in process (the recipe is deterministic for a seed; the pipeline behind
-  // `cosafe run` is not), saved as the files a lab copies to its PC.
-  const std::string spec_path = std::string(COSAFE_SOURCE_DIR) + "/examples/soft_limb_safety_filter.yaml";
-  const std::string ckpt_path = dir + "/safety.ckpt";
-  double alg1_eps2 = 0.0;
-  {
+// Q_safe and eps2 from the soft-limb experiment's quick variant, trained
+// once for the suite in process (the recipe is deterministic for a seed;
+// the pipeline behind `cosafe run` is not), saved as the files a lab
+// copies to its PC.
+class LimbGatewaySystem : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    char tmpl[] = "/tmp/cosafe-limb-sys-XXXXXX";
+    ASSERT_NE(::mkdtemp(tmpl), nullptr);
+    dir_ = new std::string(tmpl);
+    spec_path_ = new std::string(std::string(COSAFE_SOURCE_DIR) + "/examples/soft_limb_safety_filter.yaml");
+    ckpt_path_ = new std::string(*dir_ + "/safety.ckpt");
     cosafe::experiment::LoadOptions load;
     load.variant = "quick";
-    auto spec = cosafe::experiment::LoadSpecFile(spec_path, load);
+    auto spec = cosafe::experiment::LoadSpecFile(*spec_path_, load);
     ASSERT_TRUE(spec.ok()) << spec.status();
     auto opts = cosafe::experiment::ToQFilterRecipeOptions(spec->spec, 0);
     ASSERT_TRUE(opts.ok()) << opts.status();
     const auto t0 = Clock::now();
     auto trained = cosafe::experiment::RunQFilterRecipe(*opts, nullptr);
     ASSERT_TRUE(trained.ok()) << trained.status();
-    alg1_eps2 = trained->eps2;
+    eps2_ = trained->eps2;
     cosafe::nn::ckpt_pb::Checkpoint ckpt = cosafe::nn::NewCheckpoint(trained->safety_agent->name(), 0);
     ASSERT_TRUE(trained->safety_agent->SaveCheckpoint(&ckpt).ok());
     const std::string bytes = cosafe::nn::EncodeCheckpoint(ckpt);
-    std::ofstream(ckpt_path, std::ios::binary) << bytes;
+    std::ofstream(*ckpt_path_, std::ios::binary) << bytes;
     // The simulator's own filtered diamond with this critic, for reference.
     auto critic = cosafe::experiment::MakeQFilterCriticFactory(*opts)(bytes);
     ASSERT_TRUE(critic.ok()) << critic.status();
     const std::vector<int> diamond = cosafe::sim::DiamondSequence(opts->soft_limb.decision_period_s);
     auto env = cosafe::experiment::CreateLimbForSequence(opts->soft_limb, static_cast<int>(diamond.size()));
     ASSERT_TRUE(env.ok()) << env.status();
-    auto sim_run = cosafe::experiment::RunLimbSequence(**env, 0, diamond, critic->get(), trained->eps2);
+    auto sim_run = cosafe::experiment::RunLimbSequence(**env, 0, diamond, critic->get(), eps2_);
     ASSERT_TRUE(sim_run.ok()) << sim_run.status();
-    std::printf("simulator reference: filtered diamond max ||theta|| %.1f deg\n", sim_run->max_theta_norm_deg);
     std::printf("trained Q_safe in %.1f s; Alg. 1 eps2 %.3f; pi_filter safety rate %.2f\n",
-                std::chrono::duration<double>(Clock::now() - t0).count(), alg1_eps2,
+                std::chrono::duration<double>(Clock::now() - t0).count(), eps2_,
                 trained->filtered.safety_rate);
+    std::printf("simulator reference: filtered diamond max ||theta|| %.1f deg\n", sim_run->max_theta_norm_deg);
   }
-  const std::string eps2 = std::to_string(alg1_eps2);
+  static void TearDownTestSuite() {
+    if (dir_ != nullptr) std::filesystem::remove_all(*dir_);
+    delete dir_;
+    delete spec_path_;
+    delete ckpt_path_;
+  }
+  void SetUp() override {
+    ASSERT_NE(dir_, nullptr);
+    ASSERT_TRUE(std::filesystem::exists(*ckpt_path_)) << "training failed";
+  }
+
+  // A gateway process on `link` with the trained critic.
+  static std::unique_ptr<ChildProcess> StartGateway(const std::string& link, const std::string& log,
+                                                    const std::string& sessions_db) {
+    return std::make_unique<ChildProcess>(
+        std::vector<std::string>{COSAFE_GATEWAY_BINARY, "--serial", link, "--experiment", *spec_path_,
+                                 "--critic-checkpoint", *ckpt_path_, "--eps2", std::to_string(eps2_),
+                                 "--metrics-db", sessions_db, "--listen", "127.0.0.1:0", "--activate",
+                                 "--allow-unfiltered-sequences"},
+        log);
+  }
+  // Waits for the gateway's port and for it to be ACTIVE; its stub.
+  static std::unique_ptr<v1::LimbGateway::Stub> ConnectActive(ChildProcess& gateway, v1::LimbStatus* status) {
+    std::string port;
+    if (!WaitFor([&] {
+          port = Match(gateway.Log(), "gRPC on 127\\.0\\.0\\.1:([0-9]+)");
+          return !port.empty();
+        }, std::chrono::milliseconds(15000))) {
+      return nullptr;
+    }
+    auto stub = v1::LimbGateway::NewStub(
+        grpc::CreateChannel("127.0.0.1:" + port, grpc::InsecureChannelCredentials()));
+    if (!WaitFor([&] {
+          v1::GetStatusRequest req;
+          return stub->GetStatus(Ctx(2).get(), req, status).ok() &&
+                 status->lifecycle() == v1::LIFECYCLE_STATE_ACTIVE;
+        }, std::chrono::milliseconds(10000))) {
+      return nullptr;
+    }
+    return stub;
+  }
+
+  static std::string* dir_;
+  static std::string* spec_path_;
+  static std::string* ckpt_path_;
+  static double eps2_;
+};
+std::string* LimbGatewaySystem::dir_ = nullptr;
+std::string* LimbGatewaySystem::spec_path_ = nullptr;
+std::string* LimbGatewaySystem::ckpt_path_ = nullptr;
+double LimbGatewaySystem::eps2_ = 0.0;
+
+TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGatewayLeavesTheCoilsOff) {
+  const std::string dir = *dir_ + "/emulator";
+  std::filesystem::create_directories(dir);
+  const std::string eps2 = std::to_string(eps2_);
+  const std::string spec_path = *spec_path_;
+  const std::string ckpt_path = *ckpt_path_;
 
   // 2. The limb (nominal simulator parameters: eps2 is Alg. 1's on the simulator).
   const std::string link = dir + "/limb0";
@@ -263,7 +320,64 @@ TEST(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGate
   const int64_t off_after = last_on - killed_ms;
   std::printf("gateway killed: coils off %lld ms later\n", static_cast<long long>(off_after));
   EXPECT_LE(off_after, 200 + 20);
-  std::filesystem::remove_all(dir);
 }
+
+#ifdef COSAFE_FIL_BINARY
+double MonotonicMs() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
+// The real firmware on simavr (cosafe-limb-fil) behind the gateway: it
+// answers the handshake, takes the gateway's commands, and when the gateway
+// is killed its own guard turns every coil off within 200 ms.
+TEST_F(LimbGatewaySystem, FirmwareInTheLoopTurnsEveryCoilOffWithin200MsOfAKilledGateway) {
+  const std::string dir = *dir_ + "/fil";
+  std::filesystem::create_directories(dir);
+  const std::string link = dir + "/limb0";
+  const std::string duties = dir + "/duties.csv";
+  ChildProcess fil({COSAFE_FIL_BINARY, "--elf", COSAFE_FIRMWARE_ELF, "--link", link, "--log-duties", duties},
+                   dir + "/fil.log");
+  ASSERT_TRUE(WaitFor([&] { return std::filesystem::exists(link); }, std::chrono::milliseconds(5000)))
+      << fil.Log();
+  std::unique_ptr<ChildProcess> gateway = StartGateway(link, dir + "/gateway.log", dir + "/sessions.db");
+  v1::LimbStatus status;
+  auto stub = ConnectActive(*gateway, &status);
+  ASSERT_NE(stub, nullptr) << gateway->Log() << fil.Log();
+  EXPECT_EQ(status.firmware_version(), "1.0.0");
+  v1::SendCommandRequest cmd;
+  cmd.set_discrete_action(0);
+  cmd.set_timeout_ms(5000);
+  v1::SendCommandResponse out;
+  ASSERT_TRUE(stub->SendCommand(Ctx(2).get(), cmd, &out).ok());
+  ASSERT_TRUE(out.accepted()) << out.message();
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  const double killed_ms = MonotonicMs();
+  gateway->Signal(SIGKILL);
+  ASSERT_TRUE(gateway->Wait(std::chrono::milliseconds(2000)).has_value());
+  std::this_thread::sleep_for(std::chrono::milliseconds(600));
+  fil.Signal(SIGTERM);
+  fil.Wait(std::chrono::milliseconds(3000));
+  std::ifstream in(duties);
+  std::string line;
+  std::getline(in, line);
+  double off_at = -1.0;  // the first all-off row after the kill (rows log every change)
+  bool on_before_kill = false;
+  while (std::getline(in, line)) {
+    double wall = 0;
+    unsigned long long sim = 0;
+    int d[4] = {0, 0, 0, 0};
+    if (std::sscanf(line.c_str(), "%lf,%llu,%d,%d,%d,%d", &wall, &sim, &d[0], &d[1], &d[2], &d[3]) != 6) continue;
+    const bool on = d[0] > 0 || d[1] > 0 || d[2] > 0 || d[3] > 0;
+    if (on && wall < killed_ms && wall > killed_ms - 100) on_before_kill = true;
+    if (!on && wall >= killed_ms && off_at < 0.0) off_at = wall;
+  }
+  ASSERT_TRUE(on_before_kill) << "coils were not on at the pins when the gateway was killed";
+  ASSERT_GE(off_at, 0.0) << "the coils never went off";
+  std::printf("firmware in the loop: gateway killed, coils off at the pins %.1f ms later\n", off_at - killed_ms);
+  EXPECT_LE(off_at - killed_ms, 200.0 + 20.0);
+}
+#endif
 
 }  // namespace
