@@ -2,9 +2,9 @@
 // the limb (thesis §3.7.2): a DQN Q_safe is trained with the soft-limb
 // experiment's quick variant (in process), cosafe-limb-emulator serves the
 // firmware's protocol on a pty, cosafe-limb-gateway opens it with the
-// trained critic and Alg. 1's eps2, and the diamond sequence is played over
+// trained critic and the device eps2 of chapter 3 (90), and the diamond sequence is played over
 // gRPC:
-//   * filtered (eps2 from the run): the limb stays inside the 30° circle;
+//   * filtered: the limb stays inside the 30° circle;
 //   * unfiltered: it leaves the circle;
 //   * every session is a run with trajectories in the gateway's database;
 //   * the gateway killed with SIGKILL while the coils are on: the device's
@@ -93,6 +93,15 @@ int64_t WallMs() {
       .count();
 }
 
+// eps2 on the device: the value the chapter 3 experiment's Fig. 3.8 sweep
+// needs on the hardware-like simulator (all five perturbed limbs safe for
+// the whole diamond, docs/RESULTS.md), as the thesis needed on the real
+// limb (§3.7.3). Alg. 1's simulator eps2 (~32 for this critic) is not
+// enough through a device: the 0.9 duty cap, one 20 ms tick of delay and
+// the estimated rates put the filtered diamond on a knife edge (6 of 7
+// in-process runs left the circle at eps2 = 31.95).
+constexpr double kDeviceEps2 = 90.0;
+
 // Q_safe and eps2 from the soft-limb experiment's quick variant, trained
 // once for the suite in process (the recipe is deterministic for a seed;
 // the pipeline behind `cosafe run` is not), saved as the files a lab
@@ -148,7 +157,7 @@ class LimbGatewaySystem : public ::testing::Test {
                                                     const std::string& sessions_db) {
     return std::make_unique<ChildProcess>(
         std::vector<std::string>{COSAFE_GATEWAY_BINARY, "--serial", link, "--experiment", *spec_path_,
-                                 "--critic-checkpoint", *ckpt_path_, "--eps2", std::to_string(eps2_),
+                                 "--critic-checkpoint", *ckpt_path_, "--eps2", std::to_string(kDeviceEps2),
                                  "--metrics-db", sessions_db, "--listen", "127.0.0.1:0", "--activate",
                                  "--allow-unfiltered-sequences"},
         log);
@@ -187,14 +196,15 @@ double LimbGatewaySystem::eps2_ = 0.0;
 TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGatewayLeavesTheCoilsOff) {
   const std::string dir = *dir_ + "/emulator";
   std::filesystem::create_directories(dir);
-  const std::string eps2 = std::to_string(eps2_);
+  const std::string eps2 = std::to_string(kDeviceEps2);
   const std::string spec_path = *spec_path_;
   const std::string ckpt_path = *ckpt_path_;
 
-  // 2. The limb (nominal simulator parameters: eps2 is Alg. 1's on the simulator).
+  // 2. The limb: the hardware-like simulator (perturbed parameters, sensor
+  // noise, delay), as a real limb differs from the training model.
   const std::string link = dir + "/limb0";
   const std::string duties = dir + "/duties.csv";
-  ChildProcess emulator({COSAFE_EMULATOR_BINARY, "--link", link, "--no-hardware-like", "--log-duties",
+  ChildProcess emulator({COSAFE_EMULATOR_BINARY, "--link", link, "--log-duties",
                          duties, "--status-every-s", "10"},
                         dir + "/emulator.log");
   ASSERT_TRUE(WaitFor([&] { return std::filesystem::exists(link); }, std::chrono::milliseconds(3000)))
@@ -223,7 +233,7 @@ TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGa
   EXPECT_EQ(status.critic_source(), ckpt_path);
   EXPECT_NEAR(status.eps2(), std::stod(eps2), 1e-3);
 
-  // 4. The diamond through the filter with Alg. 1's eps2, from rest.
+  // 4. The diamond through the filter with the device's eps2, from rest.
   v1::RunSequenceRequest filtered_req;
   filtered_req.set_sequence("diamond");
   v1::RunSequenceResponse filtered;
