@@ -116,6 +116,11 @@ std::vector<ExpectedService> ExpectedServices() {
        {{"GetStatus", K::kUnary},
         {"SendCommand", K::kUnary},
         {"SetSafeState", K::kUnary},
+        {"Configure", K::kUnary},
+        {"Activate", K::kUnary},
+        {"Deactivate", K::kUnary},
+        {"EmergencyStop", K::kUnary},
+        {"RunSequence", K::kUnary},
         {"StreamState", K::kServerStream}}},
   };
 }
