@@ -6,7 +6,11 @@
 # Every container runs the image of deploy/Dockerfile. gRPC listens on
 # 0.0.0.0 inside the private `cosafe` bridge network (services find each
 # other by service name through Docker's DNS); only the learner and the
-# metrics store are published, and only on the host's 127.0.0.1.
+# metrics store are published, and only on the host's 127.0.0.1. A service
+# refuses a non-loopback address without TLS, so each says `--insecure`
+# for that private network; for TLS and bearer tokens instead, see
+# deploy/security/make-grpc-certs.sh and the --tls-cert/--tls-key/
+# --token-file flags (docs/ARCHITECTURE.md, Control plane).
 #
 # DDS: Cyclone DDS with deploy/dds/cyclonedds_lan.xml (mounted read-only):
 # the interface is named, not guessed (COSAFE_DDS_INTERFACE=eth0, the only
@@ -42,7 +46,7 @@ services:
   metrics-store:
     <<: *cosafe-service
     container_name: cosafe-metrics-store
-    command: ["cosafe-metrics-store", "--listen", "0.0.0.0:50052",
+    command: ["cosafe-metrics-store", "--listen", "0.0.0.0:50052", "--insecure",
               "--db", "/var/lib/cosafe/cosafe.db"]
     volumes:
       - metrics:/var/lib/cosafe
@@ -57,7 +61,7 @@ services:
   # env-sim=N); the learner resolves env-sim to every replica's address.
   env-sim:
     <<: *cosafe-service
-    command: ["cosafe-env-sim", "--listen", "0.0.0.0:50061", "--transport", "cyclonedds",
+    command: ["cosafe-env-sim", "--listen", "0.0.0.0:50061", "--insecure", "--transport", "cyclonedds",
               "--dds-profile", "/etc/cosafe/dds/cyclonedds_lan.xml"]
     healthcheck:
       <<: *healthcheck-timing
@@ -67,7 +71,7 @@ services:
   policy-server:
     <<: *cosafe-service
     container_name: cosafe-policy-server
-    command: ["cosafe-policy-server", "--listen", "0.0.0.0:50062", "--transport", "cyclonedds",
+    command: ["cosafe-policy-server", "--listen", "0.0.0.0:50062", "--insecure", "--transport", "cyclonedds",
               "--dds-profile", "/etc/cosafe/dds/cyclonedds_lan.xml"]
     healthcheck:
       <<: *healthcheck-timing
@@ -77,7 +81,7 @@ services:
   safety-filter:
     <<: *cosafe-service
     container_name: cosafe-safety-filter
-    command: ["cosafe-safety-filter", "--listen", "0.0.0.0:50063", "--transport", "cyclonedds",
+    command: ["cosafe-safety-filter", "--listen", "0.0.0.0:50063", "--insecure", "--transport", "cyclonedds",
               "--dds-profile", "/etc/cosafe/dds/cyclonedds_lan.xml"]
     healthcheck:
       <<: *healthcheck-timing
@@ -87,7 +91,7 @@ services:
   learner:
     <<: *cosafe-service
     container_name: cosafe-learner
-    command: ["cosafe-learner", "--listen", "0.0.0.0:50051", "--transport", "cyclonedds",
+    command: ["cosafe-learner", "--listen", "0.0.0.0:50051", "--insecure", "--transport", "cyclonedds",
               "--dds-profile", "/etc/cosafe/dds/cyclonedds_lan.xml",
               "--metrics-store", "metrics-store:50052",
               "--policy-server", "policy-server:50062",

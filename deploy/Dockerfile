@@ -51,4 +51,4 @@ VOLUME ["/var/lib/cosafe"]
 # 50062, safety filter 50063 (DDS uses UDP 7400+ on the compose network).
 EXPOSE 50051 50052 50061 50062 50063
 HEALTHCHECK NONE
-CMD ["cosafe-metrics-store", "--listen", "0.0.0.0:50052", "--db", "/var/lib/cosafe/cosafe.db"]
+CMD ["cosafe-metrics-store", "--listen", "0.0.0.0:50052", "--insecure", "--db", "/var/lib/cosafe/cosafe.db"]

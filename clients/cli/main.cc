@@ -35,6 +35,7 @@
 #include "clients/cli/run_command.h"
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
+#include "services/common/grpc_security.h"
 
 #ifndef COSAFE_VERSION
 #define COSAFE_VERSION "unknown"
@@ -158,6 +159,10 @@ int Main(int argc, char** argv) {
   submit->add_flag("--dry-run", submit_args.validate_only,
                    "Validate on the server and create nothing");
   submit->add_flag("--watch,-w", submit_args.watch, "Follow the runs to their end");
+  // --tls-ca, --tls-server-name, --tls-cert, --tls-key, --token-file of the
+  // Experiments API calls (services/common/grpc_security.h).
+  services::GrpcClientSecurityOptions client_security;
+  services::AddGrpcClientSecurityFlags(submit, &client_security, /*identity_flags=*/true);
 
   WatchArgs watch_args;
   CLI::App* watch = app.add_subcommand("watch", "Follow a run on a learner (--server)");
@@ -165,6 +170,7 @@ int Main(int argc, char** argv) {
   watch->add_option("--server", watch_args.server, "The learner's Experiments API, HOST:PORT")
       ->capture_default_str();
   watch->add_flag("--quiet,-q", watch_args.quiet, "Only the final line");
+  services::AddGrpcClientSecurityFlags(watch, &client_security, /*identity_flags=*/true);
 
   std::string report_run;
   std::string report_dir;
@@ -202,6 +208,11 @@ int Main(int argc, char** argv) {
   if (*run) {
     run_args.report = !no_report;
     return RunCommand(run_args);
+  }
+  if (*submit || *watch) {
+    if (absl::Status s = services::SetProcessGrpcClientSecurity(client_security); !s.ok()) {
+      return ExitCodeFor(s);
+    }
   }
   if (*submit) return ExitCodeFor(SubmitCommand(submit_args, std::cout));
   if (*watch) return ExitCodeFor(WatchCommand(watch_args, std::cout));

@@ -6,11 +6,13 @@
 #include <iostream>
 #include <limits>
 #include <sstream>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "clients/cli/progress_bar.h"
 #include "grpcpp/grpcpp.h"
 #include "proto/cosafe/experiments/v1/experiments_service.grpc.pb.h"
+#include "services/common/grpc_security.h"
 #include "services/common/grpc_server.h"
 
 namespace cosafe::cli {
@@ -18,10 +20,12 @@ namespace {
 
 namespace pb = ::cosafe::experiments::v1;
 
+// TLS and token as main.cc's --tls-ca/--tls-cert/--token-file set them
+// (services::SetProcessGrpcClientSecurity); plaintext by default.
 std::shared_ptr<grpc::Channel> Channel(const std::string& server) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_ENABLE_HTTP_PROXY, 0);
-  return grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), args);
+  return services::MakeProcessChannel(server, std::move(args));
 }
 
 std::string PhaseLabel(pb::RunPhase phase) {

@@ -27,9 +27,9 @@ endif()
 # host mode (grpc_server.h).
 if(TARGET cosafe::grpc_proto)
   cosafe_library(service_grpc
-    SOURCES grpc_server.cc
+    SOURCES grpc_server.cc grpc_security.cc
     DEPS cosafe::service_common gRPC::grpc++ gRPC::grpc++_reflection absl::status absl::statusor
-         absl::strings)
+         absl::strings absl::synchronization)
 endif()
 
 # cosafe-health: grpc.health.v1 probe for container health checks and the

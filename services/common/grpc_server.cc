@@ -12,11 +12,15 @@ namespace cosafe::services {
 absl::StatusOr<StartedGrpcServer> StartGrpcServer(const std::string& listen,
                                                   const std::vector<grpc::Service*>& services,
                                                   const std::vector<std::string>& service_names,
-                                                  int max_message_bytes) {
+                                                  int max_message_bytes,
+                                                  const GrpcSecurityOptions& security) {
   if (listen.empty() || listen.rfind(':') == std::string::npos) {
     return absl::InvalidArgumentError(
         absl::StrCat("listen address must be HOST:PORT, got '", listen, "'"));
   }
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+      ServerCredentialsFor(listen, security);
+  if (!credentials.ok()) return credentials.status();
   if (max_message_bytes < 1) {
     return absl::InvalidArgumentError("max_message_bytes must be >= 1");
   }
@@ -24,7 +28,7 @@ absl::StatusOr<StartedGrpcServer> StartGrpcServer(const std::string& listen,
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   StartedGrpcServer started;
-  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &started.port);
+  builder.AddListeningPort(listen, *credentials, &started.port);
   builder.SetMaxReceiveMessageSize(max_message_bytes);
   builder.SetMaxSendMessageSize(max_message_bytes);
   for (grpc::Service* s : services) builder.RegisterService(s);
@@ -61,16 +65,18 @@ std::shared_ptr<grpc::Channel> MakeServiceChannel(const std::string& address) {
   args.SetMaxSendMessageSize(kMaxGrpcMessageBytes);
   args.SetInt(GRPC_ARG_ENABLE_HTTP_PROXY, 0);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
-  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+  return MakeProcessChannel(address, std::move(args));
 }
 
 int RunGrpcHostMain(absl::string_view binary, const CommonFlags& flags, const std::string& listen,
-                    const GrpcHostBuilder& build) {
+                    const GrpcHostBuilder& build, const GrpcSecurityOptions& security) {
   const auto fail = [binary](const absl::Status& status) {
     std::fprintf(stderr, "%.*s: %s\n", static_cast<int>(binary.size()), binary.data(),
                  status.ToString().c_str());
     return 1;
   };
+  if (absl::Status s = CheckListenAddress(listen, security); !s.ok()) return fail(s);
+  if (absl::Status s = SetProcessGrpcSecurity(security); !s.ok()) return fail(s);
   sigset_t signals;
   absl::StatusOr<std::unique_ptr<transport::Bus>> bus =
       PrepareServiceProcess(binary, flags, &signals);

@@ -18,6 +18,7 @@
 #include "absl/strings/string_view.h"
 #include "grpcpp/grpcpp.h"
 #include "libs/transport/bus.h"
+#include "services/common/grpc_security.h"
 #include "services/common/service_main.h"
 
 namespace cosafe::services {
@@ -34,12 +35,16 @@ struct StartedGrpcServer {
 
 // Builds and starts a server on `listen` (host:port; port 0 = the OS picks)
 // with `services` registered, grpc.health.v1 (each service's full name set
-// SERVING, as is "") and server reflection. Unavailable naming the address
-// when it cannot bind. `services` must outlive the server.
-absl::StatusOr<StartedGrpcServer> StartGrpcServer(const std::string& listen,
-                                                  const std::vector<grpc::Service*>& services,
-                                                  const std::vector<std::string>& service_names,
-                                                  int max_message_bytes = kMaxGrpcMessageBytes);
+// SERVING, as is "") and server reflection, secured by `security`
+// (grpc_security.h; default: the process-wide options, which are loopback
+// plaintext unless the binary's main set --tls-cert etc.). InvalidArgument
+// from the listening rule (a non-loopback host needs TLS or --insecure),
+// Unavailable naming the address when it cannot bind. `services` must
+// outlive the server.
+absl::StatusOr<StartedGrpcServer> StartGrpcServer(
+    const std::string& listen, const std::vector<grpc::Service*>& services,
+    const std::vector<std::string>& service_names, int max_message_bytes = kMaxGrpcMessageBytes,
+    const GrpcSecurityOptions& security = ProcessGrpcSecurity());
 
 // absl::Status -> grpc::Status (the codes coincide); only RPC handlers use it.
 grpc::Status ToGrpcStatus(const absl::Status& status);
@@ -51,9 +56,10 @@ absl::Status FromGrpcStatus(const grpc::Status& status, absl::string_view what);
 // call has one: a service that is down answers UNAVAILABLE, never hangs).
 std::unique_ptr<grpc::ClientContext> ContextWithDeadline(int64_t deadline_ms);
 
-// An insecure channel to `address` with the services' message limits, no
-// HTTP proxy, and reconnection attempts at most 1 s apart (a restarted
-// service is found again quickly).
+// A channel to `address` with the services' message limits, no HTTP
+// proxy, and reconnection attempts at most 1 s apart (a restarted service is
+// found again quickly); plaintext, or TLS and the bearer token when the
+// binary set them (SetProcessGrpcClientSecurity).
 std::shared_ptr<grpc::Channel> MakeServiceChannel(const std::string& address);
 
 // What a service binary hosts in --listen mode: the gRPC server and the
@@ -73,10 +79,13 @@ using GrpcHostBuilder =
                                                             const std::string& listen)>;
 
 // The --listen mode of RunServiceMain: same signals, log level and bus, but
-// no --run-id; builds the host, prints "<binary>: listening on HOST:PORT
-// (...)" on stdout, and serves until SIGINT/SIGTERM. Exit code 0 after a
-// signal, 1 on an error (printed on stderr).
+// no --run-id; makes `security` (AddGrpcSecurityFlags) the process-wide
+// server options and checks the listening rule before anything starts,
+// builds the host, prints "<binary>: listening on HOST:PORT (...)" on
+// stdout, and serves until SIGINT/SIGTERM. Exit code 0 after a signal, 1 on
+// an error (printed on stderr).
 int RunGrpcHostMain(absl::string_view binary, const CommonFlags& flags, const std::string& listen,
-                    const GrpcHostBuilder& build);
+                    const GrpcHostBuilder& build,
+                    const GrpcSecurityOptions& security = ProcessGrpcSecurity());
 
 }  // namespace cosafe::services

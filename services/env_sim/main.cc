@@ -25,6 +25,8 @@ int main(int argc, char** argv) {
   SpecFlags spec_flags;
   AddCommonFlags(&app, &common);
   AddSpecFlags(&app, &spec_flags);
+  GrpcSecurityOptions security;
+  AddGrpcSecurityFlags(&app, &security);
   uint32_t env_id = 0;
   int num_envs = 0;
   std::optional<uint64_t> seed;
@@ -45,7 +47,8 @@ int main(int argc, char** argv) {
           COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<EnvSimGrpcHost> host,
                                   EnvSimGrpcHost::Start(bus, listen));
           return std::unique_ptr<GrpcHost>(std::move(host));
-        });
+        },
+        security);
   }
 
   return RunServiceMain("cosafe-env-sim", common, [&](cosafe::transport::Bus* bus)

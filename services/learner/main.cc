@@ -19,6 +19,7 @@
 #include "CLI/CLI.hpp"
 #include "libs/experiment/spec_yaml.h"
 #include "services/cluster/distributed_learner.h"
+#include "services/common/grpc_security.h"
 #include "services/common/service_main.h"
 #include "services/embedded/embedded_cluster.h"
 #include "services/learner/experiments_grpc.h"
@@ -82,10 +83,25 @@ int main(int argc, char** argv) {
                  "distributed: wait this long for the services at start")
       ->capture_default_str();
   metrics->excludes(experiment);
+  // TLS and token of the Experiments API; the same certificate, key and
+  // token (with --tls-ca) on the calls to the services in distributed mode.
+  GrpcSecurityOptions security;
+  AddGrpcSecurityFlags(&app, &security);
+  GrpcClientSecurityOptions client_security;
+  AddGrpcClientSecurityFlags(&app, &client_security, /*identity_flags=*/false);
   CLI11_PARSE(app, argc, argv);
   if (experiment_file.empty() && listen.empty()) {
     std::fprintf(stderr, "%s: give --experiment FILE or --listen HOST:PORT\n", kBinary);
     return 2;
+  }
+  if (!listen.empty()) {
+    if (absl::Status s = CheckListenAddress(listen, security); !s.ok()) return Fail(s, 2);
+  }
+  if (absl::Status s = SetProcessGrpcSecurity(security); !s.ok()) return Fail(s, 2);
+  if (absl::Status s =
+          SetProcessGrpcClientSecurity(ClientSecurityFromServer(security, client_security));
+      !s.ok()) {
+    return Fail(s, 2);
   }
   const bool is_distributed = !distributed.metrics_store.empty() ||
                               !distributed.cluster.policy_server.empty() ||

@@ -143,7 +143,17 @@ int main(int argc, char** argv) {
   app.add_flag("--activate", f.activate, "go ACTIVE as soon as the limb answers");
   app.add_flag("--allow-unfiltered-sequences", f.allow_unfiltered,
                "allow RunSequence(filtered = false): emulators only, never on a lab limb");
+  GrpcSecurityOptions security;
+  AddGrpcSecurityFlags(&app, &security);
   CLI11_PARSE(app, argc, argv);
+  if (absl::Status s = CheckListenAddress(f.listen, security); !s.ok()) {
+    std::fprintf(stderr, "cosafe-limb-gateway: %s\n", s.ToString().c_str());
+    return 2;
+  }
+  if (absl::Status s = SetProcessGrpcSecurity(security); !s.ok()) {
+    std::fprintf(stderr, "cosafe-limb-gateway: %s\n", s.ToString().c_str());
+    return 2;
+  }
   common.run_id = f.run_id;  // the DDS key; the gateway serves one limb, not a learner's run
 
   return RunServiceMain("cosafe-limb-gateway", common, [&](cosafe::transport::Bus* bus)

@@ -10,6 +10,7 @@
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "services/metrics_store/metrics_store_grpc.h"
+#include "services/common/grpc_security.h"
 #include "services/common/grpc_server.h"
 
 namespace cosafe::services {
@@ -104,8 +105,8 @@ absl::StatusOr<std::unique_ptr<GrpcMetricsClient>> GrpcMetricsClient::Create(
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, options.max_reconnect_backoff_ms);
-  std::shared_ptr<grpc::Channel> channel = grpc::CreateCustomChannel(
-      ChannelTarget(host, port), grpc::InsecureChannelCredentials(), args);
+  // The process's client TLS and bearer token (grpc_security.h); plaintext by default.
+  std::shared_ptr<grpc::Channel> channel = MakeProcessChannel(ChannelTarget(host, port), args);
   auto client =
       std::unique_ptr<GrpcMetricsClient>(new GrpcMetricsClient(std::move(options), channel));
   client->sender_ = std::thread([c = client.get()] { c->SenderLoop(); });

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "CLI/CLI.hpp"
+#include "services/common/grpc_security.h"
 #include "services/metrics_store/metrics_store_grpc.h"
 #include "services/metrics_store/metrics_store_service.h"
 
@@ -20,7 +21,18 @@ int main(int argc, char** argv) {
                  "HOST:PORT to serve gRPC on (port 0 = any; the bound port is printed)");
   bool once = false;
   app.add_flag("--once", once, "open and migrate the database, print its schema version, exit");
+  cosafe::services::GrpcSecurityOptions security;
+  cosafe::services::AddGrpcSecurityFlags(&app, &security);
   CLI11_PARSE(app, argc, argv);
+  if (absl::Status s = cosafe::services::CheckListenAddress(grpc_options.listen, security);
+      !s.ok()) {
+    std::fprintf(stderr, "cosafe-metrics-store: %s\n", s.ToString().c_str());
+    return 2;
+  }
+  if (absl::Status s = cosafe::services::SetProcessGrpcSecurity(security); !s.ok()) {
+    std::fprintf(stderr, "cosafe-metrics-store: %s\n", s.ToString().c_str());
+    return 2;
+  }
 
   sigset_t signals;
   sigemptyset(&signals);

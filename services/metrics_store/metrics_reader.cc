@@ -9,6 +9,7 @@
 #include "grpcpp/grpcpp.h"
 #include "libs/core/status.h"
 #include "proto/cosafe/metrics/v1/metrics_service.grpc.pb.h"
+#include "services/common/grpc_security.h"
 #include "services/common/grpc_server.h"
 
 namespace cosafe::services {
@@ -223,8 +224,8 @@ absl::StatusOr<std::unique_ptr<GrpcMetricsReader>> GrpcMetricsReader::Create(
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, options.max_reconnect_backoff_ms);
-  auto channel = grpc::CreateCustomChannel(ChannelTarget(host, port),
-                                           grpc::InsecureChannelCredentials(), args);
+  // The process's client TLS and bearer token (grpc_security.h); plaintext by default.
+  auto channel = MakeProcessChannel(ChannelTarget(host, port), args);
   auto impl = std::make_unique<Impl>(options.target, std::move(channel), options.call_deadline_ms);
   return std::unique_ptr<GrpcMetricsReader>(
       new GrpcMetricsReader(std::move(options), std::move(impl)));

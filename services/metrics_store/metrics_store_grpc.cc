@@ -14,6 +14,7 @@
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "proto/cosafe/metrics/v1/metrics_service.grpc.pb.h"
+#include "services/common/grpc_security.h"
 #include "services/common/grpc_server.h"
 
 namespace cosafe::services {
@@ -611,9 +612,14 @@ absl::Status MetricsStoreGrpcServer::Start() {
     return absl::FailedPreconditionError("metrics-store gRPC: already started");
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  // TLS, client certificates and the bearer-token check of the process's
+  // --tls-* / --token-file flags (grpc_security.h); loopback plaintext by default.
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+      ServerCredentialsFor(options_.listen, ProcessGrpcSecurity());
+  if (!credentials.ok()) return credentials.status();
   grpc::ServerBuilder builder;
   int bound = 0;
-  builder.AddListeningPort(options_.listen, grpc::InsecureServerCredentials(), &bound);
+  builder.AddListeningPort(options_.listen, *credentials, &bound);
   builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
   builder.SetMaxSendMessageSize(options_.max_message_bytes);
   builder.RegisterService(handlers_.get());

@@ -26,6 +26,10 @@ int main(int argc, char** argv) {
   SpecFlags spec_flags;
   AddCommonFlags(&app, &common);
   AddSpecFlags(&app, &spec_flags);
+#ifdef COSAFE_HAVE_POLICY_SERVER_GRPC
+  GrpcSecurityOptions security;
+  AddGrpcSecurityFlags(&app, &security);
+#endif
   std::optional<uint64_t> seed;
   std::optional<int64_t> random_steps;
   std::optional<double> secondary_probability;
@@ -59,7 +63,8 @@ int main(int argc, char** argv) {
           COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<PolicyServerGrpcHost> host,
                                   PolicyServerGrpcHost::Start(bus, listen));
           return std::unique_ptr<GrpcHost>(std::move(host));
-        });
+        },
+        security);
   }
 #endif
 

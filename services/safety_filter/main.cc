@@ -41,6 +41,10 @@ int main(int argc, char** argv) {
   SpecFlags spec_flags;
   AddCommonFlags(&app, &common);
   AddSpecFlags(&app, &spec_flags);
+#ifdef COSAFE_HAVE_SAFETY_FILTER_GRPC
+  GrpcSecurityOptions security;
+  AddGrpcSecurityFlags(&app, &security);
+#endif
   std::optional<std::string> mode_name;
   std::optional<double> eps2;
   std::optional<uint64_t> seed;
@@ -61,7 +65,8 @@ int main(int argc, char** argv) {
           COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<SafetyFilterGrpcHost> host,
                                   SafetyFilterGrpcHost::Start(bus, listen));
           return std::unique_ptr<GrpcHost>(std::move(host));
-        });
+        },
+        security);
 #else
     std::fprintf(stderr, "cosafe-safety-filter: built without gRPC, --listen is unavailable\n");
     return 1;

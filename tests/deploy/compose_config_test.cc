@@ -105,6 +105,10 @@ std::vector<std::string> ComposeProblems(const YAML::Node& config) {
       }
     }
     if (!listens_everywhere) problems.push_back(name + ": gRPC must --listen 0.0.0.0:PORT");
+    // A non-loopback listen is refused without TLS unless explicitly --insecure.
+    if (listens_everywhere && !Contains(command, "--insecure") && !Contains(command, "--tls-cert")) {
+      problems.push_back(name + ": --listen 0.0.0.0 needs --insecure (private network) or --tls-cert");
+    }
     if (!At(At(service, "networks"), "cosafe").IsDefined()) {
       problems.push_back(name + ": not on the private network cosafe");
     }

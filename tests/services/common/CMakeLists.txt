@@ -1,3 +1,6 @@
+# grpc_security_test: only the gRPC plumbing (security/CMakeLists.txt).
+add_subdirectory(security)
+
 foreach(dep service_common env_sim_service policy_server_service safety_filter_service experiment)
   if(NOT TARGET cosafe::${dep})
     return()
