@@ -42,7 +42,6 @@
 
 namespace cosafe::experiment {
 
-namespace v1 = ::cosafe::experiment::v1;
 
 // ---- environments ----------------------------------------------------------
 

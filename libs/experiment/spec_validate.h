@@ -29,7 +29,6 @@
 
 namespace cosafe::experiment {
 
-namespace v1 = ::cosafe::experiment::v1;
 
 struct SpecIssue {
   std::string path;     // key path, e.g. "environment.double_integrator.dt" ("" = whole spec)

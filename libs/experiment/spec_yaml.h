@@ -44,7 +44,6 @@
 
 namespace cosafe::experiment {
 
-namespace v1 = ::cosafe::experiment::v1;
 
 // Where a value of the spec came from: a file position (line/column 1-based)
 // or an override (`--set k=v`, line 0).

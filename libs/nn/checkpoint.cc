@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <set>
 #include <utility>
 
@@ -214,6 +215,11 @@ absl::Status ValidateCheckpoint(const ckpt_pb::Checkpoint& ckpt) {
       if (s < 0 || s > (int64_t{1} << 31)) {
         return absl::InvalidArgumentError(absl::StrCat(what, ": bad dimension ", s));
       }
+      // A repeated field holds at most INT_MAX values: a larger product is
+      // refused before it can overflow (found by fuzz_checkpoint).
+      if (s != 0 && count > std::numeric_limits<int>::max() / s) {
+        return absl::InvalidArgumentError(absl::StrCat(what, ": shape holds more values than a checkpoint can"));
+      }
       count *= s;
     }
     if (count != t.values_size()) {
@@ -318,7 +324,7 @@ absl::Status LoadTensor(const ckpt_pb::Checkpoint& ckpt, absl::string_view name,
                                                    " values, destination has ", out.size()));
   }
   COSAFE_RETURN_IF_ERROR(CheckFiniteFloats(t->values(), absl::StrCat("tensor '", name, "'")));
-  std::memcpy(out.data(), t->values().data(), out.size() * sizeof(float));
+  if (!out.empty()) std::memcpy(out.data(), t->values().data(), out.size() * sizeof(float));
   return absl::OkStatus();
 }
 

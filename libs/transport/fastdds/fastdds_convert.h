@@ -28,6 +28,7 @@
 #include "absl/status/status.h"
 #include "fastcdr/Cdr.h"
 #include "fastcdr/FastBuffer.h"
+#include "fastcdr/exceptions/Exception.h"
 #include "fastcdr/exceptions/NotEnoughMemoryException.h"
 #include "fastdds_gen/cosafePubSubTypes.h"
 #include "fastrtps/utils/md5.h"
@@ -39,6 +40,18 @@ template <typename GeneratedPubSub>
 class KeyedPubSubType final : public GeneratedPubSub {
  public:
   using Wire = typename GeneratedPubSub::type;
+
+  // A malformed remote sample (e.g. a boolean byte other than 0/1) makes
+  // Fast CDR throw BadParamException, which the generated code does not
+  // catch and Fast DDS would let unwind through its reader: refuse the
+  // sample instead (take_next_sample then reports no data for it).
+  bool deserialize(eprosima::fastrtps::rtps::SerializedPayload_t* payload, void* data) override {
+    try {
+      return GeneratedPubSub::deserialize(payload, data);
+    } catch (const eprosima::fastcdr::exception::Exception&) {
+      return false;
+    }
+  }
 
   bool getKey(void* data, eprosima::fastrtps::rtps::InstanceHandle_t* handle,
               bool /*force_md5*/ = false) override {

@@ -193,6 +193,22 @@ TEST(CheckpointTest, NonFiniteParametersAreRefused) {
   EXPECT_FALSE(DecodeCheckpoint(EncodeCheckpoint(c3)).ok());
 }
 
+TEST(CheckpointTest, AShapeWhoseProductOverflowsIsRefusedNotWrapped) {
+  // Found by fuzz_checkpoint: 2^30 * 2^30 * 2^30 * 16 wrapped in int64.
+  ckpt_pb::Checkpoint ckpt = NewCheckpoint("test", 0);
+  ckpt_pb::Tensor* t = ckpt.add_tensors();
+  t->set_name("huge");
+  for (int64_t d : {int64_t{1} << 30, int64_t{1} << 30, int64_t{1} << 30, int64_t{16}}) t->add_shape(d);
+  const absl::Status s = ValidateCheckpoint(ckpt);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("more values than a checkpoint can"));
+  ckpt_pb::Checkpoint empty = NewCheckpoint("test", 0);
+  ckpt_pb::Tensor* e = empty.add_tensors();
+  e->set_name("empty");
+  e->add_shape(0);
+  EXPECT_TRUE(ValidateCheckpoint(empty).ok());
+}
+
 TEST(CheckpointTest, Crc32MatchesZlibCheckValue) {
   EXPECT_EQ(Crc32("123456789"), 0xCBF43926U);
   EXPECT_EQ(Crc32(""), 0U);
