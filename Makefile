@@ -48,3 +48,13 @@ bench-loop: build
 	@for t in fastdds cyclonedds; do \
 	  tools/netns-run $(BUILD)/bench/loop/cosafe-loop-bench --transport $$t $(LOOP_BENCH_ARGS) || exit 1; \
 	done
+
+# libFuzzer targets of tests/fuzz (experiment files, checkpoints, both DDS
+# vendors' received samples) under ASan + UBSan, FUZZ_TIME seconds each:
+# the fuzz preset (clang), building only the fuzzers and what they link.
+FUZZ_TIME ?= 20
+.PHONY: fuzz
+fuzz: setup
+	@cmake --preset fuzz -DCOSAFE_FUZZ_TIME=$(FUZZ_TIME) > /dev/null
+	@cmake --build build/fuzz -j $(JOBS) --target cosafe_fuzzers
+	@ctest --test-dir build/fuzz -L '^fuzz$$' -j $(JOBS) --output-on-failure --timeout 900

@@ -1,7 +1,9 @@
 add_subdirectory(libs)
 # tests/proto, tests/services, tests/clients, tests/system mirror the tree;
-# tests/deploy checks deploy/ (compose file, local cluster launcher).
-foreach(dir proto services clients system deploy)
+# tests/deploy checks deploy/ (compose file, local cluster launcher);
+# tests/fuzz holds the libFuzzer targets (only with COSAFE_BUILD_FUZZERS,
+# the fuzz preset).
+foreach(dir proto services clients system deploy fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()
