@@ -5,7 +5,7 @@ PRESET ?= release
 BUILD  := build/$(PRESET)
 JOBS   ?= $(shell nproc)
 
-.PHONY: all setup configure build test test-asan bench run demo clean
+.PHONY: all setup configure build test test-asan fuzz bench run demo clean
 
 all: build
 
@@ -18,9 +18,11 @@ configure: setup
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS)
 
-# Every test: unit, integration, system and slow labels.
+# Every test: unit, integration, system and slow labels; then (release
+# only) the libFuzzer targets in their own clang build, 20 s each (make fuzz).
 test: build
 	@ctest --test-dir $(BUILD) -j $(JOBS) --output-on-failure --timeout 900
+	@if [ "$(PRESET)" = release ]; then $(MAKE) --no-print-directory fuzz; fi
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-asan:
