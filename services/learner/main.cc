@@ -94,6 +94,21 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%s: give --experiment FILE or --listen HOST:PORT\n", kBinary);
     return 2;
   }
+  const bool is_distributed = !distributed.metrics_store.empty() ||
+                              !distributed.cluster.policy_server.empty() ||
+                              !distributed.cluster.safety_filter.empty() ||
+                              !distributed.cluster.env_sims.empty();
+  if (is_distributed || !listen.empty()) {
+    // Served modes stop on SIGINT/SIGTERM through sigtimedwait: block both
+    // before anything can start a thread (loading the client credentials
+    // initialises gRPC, whose threads would otherwise take the default
+    // action and kill the process).
+    sigset_t early;
+    sigemptyset(&early);
+    sigaddset(&early, SIGINT);
+    sigaddset(&early, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &early, nullptr);
+  }
   if (!listen.empty()) {
     if (absl::Status s = CheckListenAddress(listen, security); !s.ok()) return Fail(s, 2);
   }
@@ -103,10 +118,6 @@ int main(int argc, char** argv) {
       !s.ok()) {
     return Fail(s, 2);
   }
-  const bool is_distributed = !distributed.metrics_store.empty() ||
-                              !distributed.cluster.policy_server.empty() ||
-                              !distributed.cluster.safety_filter.empty() ||
-                              !distributed.cluster.env_sims.empty();
 
   if (is_distributed) {
     if (absl::Status s = ValidateDistributedLearnerOptions(distributed); !s.ok()) {
