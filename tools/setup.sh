@@ -24,6 +24,8 @@ PACKAGES=(
   # the limb firmware (ATmega328P), its simulator (firmware in the loop)
   # and the fuzzers of the serial protocol (libFuzzer ships with clang)
   gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev clang
+  # libFuzzer and the sanitizer runtimes (only a Recommends of clang)
+  libclang-rt-14-dev
   # network namespaces for DDS tests
   iproute2 util-linux
   # validates docker-compose.yml without a Docker engine (tests/deploy)
