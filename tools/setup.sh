@@ -26,6 +26,8 @@ PACKAGES=(
   gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev clang
   # libFuzzer and the sanitizer runtimes (only a Recommends of clang)
   libclang-rt-14-dev
+  # deploy/security/make-grpc-certs.sh (the gRPC TLS tests make their certificates with it)
+  openssl
   # network namespaces for DDS tests
   iproute2 util-linux
   # validates docker-compose.yml without a Docker engine (tests/deploy)
