@@ -5,7 +5,9 @@
 #include <limits>
 
 #include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
 #include "libs/core/status.h"
 
 namespace cosafe::store {
@@ -141,7 +143,18 @@ absl::StatusOr<Database> Database::Open(const std::string& path, const DatabaseO
     return absl::Status(s.code(), absl::StrCat("opening database '", path, "': ", s.message()));
   }
   if (!db.read_only() && !in_memory) {
-    COSAFE_RETURN_IF_ERROR(db.Exec("PRAGMA journal_mode=WAL", "setting journal_mode=WAL"));
+    // Switching a fresh file to WAL takes an exclusive lock that the busy
+    // handler does not wait for: two processes opening the same new
+    // database (tools/run-chapter3 --jobs 2) got SQLITE_BUSY here. Retry
+    // for up to the busy timeout.
+    absl::Status wal = db.Exec("PRAGMA journal_mode=WAL", "setting journal_mode=WAL");
+    for (int waited_ms = 0; !wal.ok() && absl::StrContains(wal.message(), "SQLITE_BUSY") &&
+                            waited_ms < options.busy_timeout_ms;
+         waited_ms += 10) {
+      absl::SleepFor(absl::Milliseconds(10));
+      wal = db.Exec("PRAGMA journal_mode=WAL", "setting journal_mode=WAL");
+    }
+    COSAFE_RETURN_IF_ERROR(wal);
     auto mode = db.JournalMode();
     if (!mode.ok()) return mode.status();
     if (*mode != "wal") {

@@ -39,7 +39,9 @@ absl::Status EmbeddedCluster::Start() {
 void EmbeddedCluster::Stop() {
   if (stopped_) return;
   stopped_ = true;
-  learner_->Stop();
+  // A Create that failed half-way destroys a cluster whose later parts were
+  // never built (a segfault on learner_ when the database was busy).
+  if (learner_) learner_->Stop();
   std::map<std::string, RunServices> runs;
   {
     absl::MutexLock lock(&mu_);
@@ -50,8 +52,8 @@ void EmbeddedCluster::Stop() {
     if (services.policy) services.policy->Stop();
     if (services.filter) services.filter->Stop();
   }
-  metrics_->Stop();
-  bus_->Stop();
+  if (metrics_) metrics_->Stop();
+  if (bus_) bus_->Stop();
 }
 
 absl::Status EmbeddedCluster::StartPolicyServer(const PolicyRunConfig& config) {
