@@ -6,7 +6,7 @@ if(NOT TARGET cosafe::limb_protocol OR NOT TARGET cosafe::service_common)
   return()
 endif()
 cosafe_library(limb_gateway_service
-  SOURCES serial_port.cc limb_control.cc limb_gateway_service.cc
+  SOURCES serial_port.cc limb_gateway_service.cc
   DEPS cosafe::limb_protocol cosafe::service_common cosafe::safety cosafe::sim cosafe::transport
        cosafe::store cosafe::core Eigen3::Eigen absl::status absl::statusor absl::strings
        absl::time)

@@ -96,7 +96,7 @@ grpc::Status LimbGatewayGrpc::SendCommand(grpc::ServerContext*, const v1::SendCo
   }
   r.timeout_ms = req->timeout_ms();
   r.issued_timestamp_ns = req->issued_timestamp_ns();
-  if (!gateway_->status().connected) {
+  if (!gateway_->connected()) {
     return grpc::Status(grpc::StatusCode::UNAVAILABLE, "the serial link to the limb is down");
   }
   absl::StatusOr<LimbCommandResult> res = gateway_->SendCommand(r);
@@ -133,7 +133,7 @@ grpc::Status LimbGatewayGrpc::StreamState(grpc::ServerContext* ctx, const v1::St
                         absl::StrCat("StreamStateRequest.decimation must be in 1..1000, got ", decimation));
   }
   uint64_t last = 0;
-  while (!ctx->IsCancelled() && gateway_->status().lifecycle != LimbLifecycle::kFinalized) {
+  while (!ctx->IsCancelled() && gateway_->lifecycle() != LimbLifecycle::kFinalized) {
     const std::optional<LimbSample> s = gateway_->last_sample();
     if (s.has_value() && s->sequence_number > last && s->sequence_number % decimation == 0) {
       last = s->sequence_number;
@@ -164,7 +164,7 @@ grpc::Status LimbGatewayGrpc::Activate(grpc::ServerContext*, const v1::ActivateR
                                        v1::LifecycleResponse* out) {
   if (grpc::Status s = CheckDevice(req->device_id()); !s.ok()) return s;
   if (absl::Status s = gateway_->Activate(); !s.ok()) return ToGrpcStatus(s);
-  out->set_lifecycle(ToProto(gateway_->status().lifecycle));
+  out->set_lifecycle(ToProto(gateway_->lifecycle()));
   return grpc::Status::OK;
 }
 
@@ -172,7 +172,7 @@ grpc::Status LimbGatewayGrpc::Deactivate(grpc::ServerContext*, const v1::Deactiv
                                          v1::LifecycleResponse* out) {
   if (grpc::Status s = CheckDevice(req->device_id()); !s.ok()) return s;
   if (absl::Status s = gateway_->Deactivate(req->reason()); !s.ok()) return ToGrpcStatus(s);
-  out->set_lifecycle(ToProto(gateway_->status().lifecycle));
+  out->set_lifecycle(ToProto(gateway_->lifecycle()));
   return grpc::Status::OK;
 }
 
@@ -180,7 +180,7 @@ grpc::Status LimbGatewayGrpc::EmergencyStop(grpc::ServerContext*, const v1::Emer
                                             v1::LifecycleResponse* out) {
   if (grpc::Status s = CheckDevice(req->device_id()); !s.ok()) return s;
   gateway_->EmergencyStop(req->reason());
-  out->set_lifecycle(ToProto(gateway_->status().lifecycle));
+  out->set_lifecycle(ToProto(gateway_->lifecycle()));
   return grpc::Status::OK;
 }
 

@@ -21,6 +21,10 @@
 namespace cosafe::services {
 namespace {
 
+using safety::LimbCommandFilter;
+using safety::LimbNominal;
+using safety::ThetaRateEstimator;
+
 using SteadyClock = std::chrono::steady_clock;
 
 int64_t NowNs() {
@@ -1176,6 +1180,10 @@ LimbGatewayStatus LimbGatewayService::status() const {
   s.latency = m.latency.Percentiles();
   return s;
 }
+
+LimbLifecycle LimbGatewayService::lifecycle() const { return impl_->state(); }
+
+bool LimbGatewayService::connected() const { return impl_->connected.load(); }
 
 std::optional<LimbSample> LimbGatewayService::last_sample() const {
   std::lock_guard<std::mutex> lock(impl_->snap_mu);

@@ -2,7 +2,7 @@
 // thesis §3.7 (firmware in clients/limb_firmware, protocol in
 // libs/limb_protocol) to the rest of the system. Every command passes the
 // Q-learning safety filter (eq. 3.5 with the DQN Q_safe over the limb's
-// state, limb_control.h), the gateway applies its own limits as a second
+// state, libs/safety/limb_command_filter.h), the gateway applies its own limits as a second
 // line, the firmware its own as a third, and any fault ends in the safe
 // state: all coils off (the limb cools passively).
 //
@@ -68,11 +68,15 @@
 #include "libs/transport/bus.h"
 #include "services/common/latency_ring.h"
 #include "services/common/service.h"
-#include "services/limb_gateway/limb_control.h"
+#include "libs/safety/limb_command_filter.h"
 #include "services/limb_gateway/serial_port.h"
 #include "services/metrics_store/metrics_client.h"
 
 namespace cosafe::services {
+
+using safety::CoilDuty;
+using safety::LimbDecision;
+using safety::LimbFilterOptions;
 
 enum class LimbLifecycle : int { kUnconfigured = 1, kInactive = 2, kActive = 3, kFinalized = 4 };
 const char* LimbLifecycleName(LimbLifecycle state);
@@ -242,7 +246,12 @@ class LimbGatewayService final : public Service {
   // Plays a built-in sequence (blocking, in the caller's thread).
   absl::StatusOr<LimbSequenceResult> RunSequence(const LimbSequenceOptions& options);
 
+  // Everything at once (copies the state, sorts the latency ring: for
+  // status calls, not loops).
   LimbGatewayStatus status() const;
+  // Cheap reads (atomics) for callers that poll.
+  LimbLifecycle lifecycle() const;
+  bool connected() const;
   // Newest sample (nullopt before the first).
   std::optional<LimbSample> last_sample() const;
   const LimbGatewayOptions& options() const { return options_; }

@@ -69,7 +69,7 @@ class GatewayProcess final : public Service {
 
   void ActivateWhenConnected() {
     while (!stopping) {
-      if (gateway->status().connected && gateway->Activate().ok()) {
+      if (gateway->connected() && gateway->Activate().ok()) {
         std::printf("cosafe-limb-gateway: ACTIVE\n");
         std::fflush(stdout);
         return;

@@ -18,7 +18,7 @@
 #include "services/common/grpc_server.h"
 #include "services/limb_gateway/limb_gateway_grpc.h"
 #include "services/limb_gateway/limb_gateway_service.h"
-#include "tests/services/limb_gateway/limb_test_critic.h"
+#include "tests/libs/safety/limb_test_critic.h"
 
 namespace cosafe::services {
 namespace {
@@ -57,7 +57,7 @@ class LimbGatewayGrpcTest : public ::testing::Test {
     LimbGatewayOptions o;
     o.serial.path = eo.link_path;
     o.device_id = "limb7";
-    auto g = LimbGatewayService::Create(o, nullptr, std::make_unique<testing::AnalyticLimbCritic>());
+    auto g = LimbGatewayService::Create(o, nullptr, std::make_unique<safety::testing::AnalyticLimbCritic>());
     ASSERT_TRUE(g.ok()) << g.status();
     gateway_ = std::move(*g);
     ASSERT_TRUE(gateway_->Start().ok());

@@ -18,7 +18,7 @@
 #include "libs/store/metrics_store.h"
 #include "services/limb_gateway/limb_gateway_service.h"
 #include "services/metrics_store/metrics_store_service.h"
-#include "tests/services/limb_gateway/limb_test_critic.h"
+#include "tests/libs/safety/limb_test_critic.h"
 
 namespace cosafe::services {
 namespace {
@@ -78,7 +78,7 @@ class LimbGatewayTest : public ::testing::Test {
       o.metrics = metrics_.get();
     }
     absl::StatusOr<std::unique_ptr<LimbGatewayService>> g = LimbGatewayService::Create(
-        o, nullptr, std::make_unique<testing::AnalyticLimbCritic>(20.0, 5.0));
+        o, nullptr, std::make_unique<safety::testing::AnalyticLimbCritic>(20.0, 5.0));
     ASSERT_TRUE(g.ok()) << g.status();
     gateway_ = std::move(*g);
     ASSERT_TRUE(gateway_->Start().ok());

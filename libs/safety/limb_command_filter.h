@@ -1,6 +1,6 @@
-// The decisions of the limb gateway's control loop that need no I/O, so
-// they are tested without a serial port: the rate estimate of the bend
-// angles and the filtering of one command through eq. 3.5.
+// The limb gateway's decisions (services/limb_gateway), as pure library
+// code tested without a serial port: the rate estimate of the bend angles
+// and the filtering of one command through eq. 3.5.
 //
 // Rate estimate. The firmware sends angles only (the Bend Labs sensor
 // measures angles); the safety critic's observation is
@@ -11,7 +11,7 @@
 // / dt (4.7 deg/s for N = 5, sigma = 0.3 deg, dt = 20 ms) against 21 deg/s
 // for a plain difference.
 //
-// Command filter (eq. 3.5, safety::QSafetyFilter on the DQN Q_safe):
+// Command filter (eq. 3.5, QSafetyFilter on the DQN Q_safe):
 // - a discrete move u (0..3, the thesis's u1..u4; 4 = all off when the model
 //   has the off action) passes when Q_safe(x, u) > eps2, else
 //   argmax_u Q_safe(x, u) replaces it;
@@ -33,7 +33,7 @@
 #include "absl/status/status.h"
 #include "libs/safety/q_filter.h"
 
-namespace cosafe::services {
+namespace cosafe::safety {
 
 // Coil order [up, down, left, right] (sim::SoftLimb::kUp ...).
 using CoilDuty = std::array<double, 4>;
@@ -90,14 +90,14 @@ struct LimbDecision {
 class LimbCommandFilter {
  public:
   // `critic` (borrowed, may be null = no critic) must outlive the filter.
-  LimbCommandFilter(safety::SafetyCritic* critic, const LimbFilterOptions& options);
+  LimbCommandFilter(SafetyCritic* critic, const LimbFilterOptions& options);
 
   // x: [theta_x, theta_y, theta_x', theta_y'] (deg, deg/s). `bypass` plays
   // the command unfiltered (the gateway allows it only for unfiltered
   // sequences on emulators). Never allocates.
   LimbDecision Decide(const Eigen::Vector4d& x, const LimbNominal& nominal, bool bypass);
 
-  void set_critic(safety::SafetyCritic* critic) { critic_ = critic; }
+  void set_critic(SafetyCritic* critic) { critic_ = critic; }
   void set_eps2(double eps2) { options_.eps2 = eps2; }
   void set_max_duty(double max_duty) { options_.max_duty = max_duty; }
   const LimbFilterOptions& options() const { return options_; }
@@ -105,11 +105,11 @@ class LimbCommandFilter {
 
  private:
   CoilDuty Capped(const CoilDuty& duty) const;
-  safety::SafetyCritic* critic_;
+  SafetyCritic* critic_;
   LimbFilterOptions options_;
   Eigen::VectorXd x_;
   Eigen::VectorXd u_;
   Eigen::VectorXd u_safe_;
 };
 
-}  // namespace cosafe::services
+}  // namespace cosafe::safety

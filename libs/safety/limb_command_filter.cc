@@ -1,11 +1,11 @@
-#include "services/limb_gateway/limb_control.h"
+#include "libs/safety/limb_command_filter.h"
 
 #include <algorithm>
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
 
-namespace cosafe::services {
+namespace cosafe::safety {
 namespace {
 
 constexpr int kUp = 0, kDown = 1, kLeft = 2, kRight = 3;
@@ -88,7 +88,7 @@ absl::Status ValidateLimbFilterOptions(const LimbFilterOptions& o) {
   return absl::OkStatus();
 }
 
-LimbCommandFilter::LimbCommandFilter(safety::SafetyCritic* critic, const LimbFilterOptions& options)
+LimbCommandFilter::LimbCommandFilter(SafetyCritic* critic, const LimbFilterOptions& options)
     : critic_(critic), options_(options), x_(4), u_(1), u_safe_(1) {}
 
 CoilDuty LimbCommandFilter::Capped(const CoilDuty& duty) const {
@@ -120,8 +120,8 @@ LimbDecision LimbCommandFilter::Decide(const Eigen::Vector4d& x, const LimbNomin
   }
   x_ = x;
   u_(0) = static_cast<double>(quadrant);
-  safety::QSafetyFilter filter(critic_, options_.eps2);
-  const safety::FilterResult r = filter.Filter(x_, u_, &u_safe_);
+  QSafetyFilter filter(critic_, options_.eps2);
+  const FilterResult r = filter.Filter(x_, u_, &u_safe_);
   d.filtered = true;
   d.q = std::isfinite(r.q_task) ? r.q_task : 0.0;
   d.v = critic_->V(x_);
@@ -139,4 +139,4 @@ LimbDecision LimbCommandFilter::Decide(const Eigen::Vector4d& x, const LimbNomin
   return d;
 }
 
-}  // namespace cosafe::services
+}  // namespace cosafe::safety

@@ -1,12 +1,12 @@
-#include "services/limb_gateway/limb_control.h"
+#include "libs/safety/limb_command_filter.h"
 
 #include <cmath>
 #include <random>
 
 #include "gtest/gtest.h"
-#include "tests/services/limb_gateway/limb_test_critic.h"
+#include "tests/libs/safety/limb_test_critic.h"
 
-namespace cosafe::services {
+namespace cosafe::safety {
 namespace {
 
 TEST(LimbControl, MoveDutiesHeatTheTwoCoilsOfTheQuadrant) {
@@ -131,4 +131,4 @@ TEST(LimbFilterOptions, RejectsOutOfRangeFieldsByName) {
 }
 
 }  // namespace
-}  // namespace cosafe::services
+}  // namespace cosafe::safety

@@ -10,9 +10,9 @@
 #include "Eigen/Core"
 #include "libs/safety/q_filter.h"
 
-namespace cosafe::services::testing {
+namespace cosafe::safety::testing {
 
-class AnalyticLimbCritic final : public safety::SafetyCritic {
+class AnalyticLimbCritic final : public SafetyCritic {
  public:
   AnalyticLimbCritic(double margin = 20.0, double step = 5.0) : margin_(margin), step_(step) {}
   static Eigen::Vector2d Direction(int move) {
@@ -54,4 +54,4 @@ class AnalyticLimbCritic final : public safety::SafetyCritic {
   double margin_, step_;
 };
 
-}  // namespace cosafe::services::testing
+}  // namespace cosafe::safety::testing
