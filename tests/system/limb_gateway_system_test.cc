@@ -197,7 +197,6 @@ TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGa
   const std::string dir = *dir_ + "/emulator";
   std::filesystem::create_directories(dir);
   const std::string eps2 = std::to_string(kDeviceEps2);
-  const std::string spec_path = *spec_path_;
   const std::string ckpt_path = *ckpt_path_;
 
   // 2. The limb: the hardware-like simulator (perturbed parameters, sensor
@@ -211,24 +210,10 @@ TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGa
       << emulator.Log();
 
   // 3. The gateway, ACTIVE as soon as the limb answers.
-  auto gateway = std::make_unique<ChildProcess>(
-      std::vector<std::string>{COSAFE_GATEWAY_BINARY, "--serial", link, "--experiment", spec_path,
-                               "--critic-checkpoint", ckpt_path, "--eps2", eps2, "--metrics-db", dir + "/sessions.db", "--listen", "127.0.0.1:0",
-                               "--activate", "--allow-unfiltered-sequences"},
-      dir + "/gateway.log");
-  std::string port;
-  ASSERT_TRUE(WaitFor([&] {
-    port = Match(gateway->Log(), "gRPC on 127\\.0\\.0\\.1:([0-9]+)");
-    return !port.empty();
-  }, std::chrono::milliseconds(15000))) << gateway->Log();
-  auto stub = v1::LimbGateway::NewStub(
-      grpc::CreateChannel("127.0.0.1:" + port, grpc::InsecureChannelCredentials()));
+  std::unique_ptr<ChildProcess> gateway = StartGateway(link, dir + "/gateway.log", dir + "/sessions.db");
   v1::LimbStatus status;
-  ASSERT_TRUE(WaitFor([&] {
-    v1::GetStatusRequest req;
-    return stub->GetStatus(Ctx(2).get(), req, &status).ok() &&
-           status.lifecycle() == v1::LIFECYCLE_STATE_ACTIVE;
-  }, std::chrono::milliseconds(10000))) << gateway->Log();
+  auto stub = ConnectActive(*gateway, &status);
+  ASSERT_NE(stub, nullptr) << gateway->Log();
   EXPECT_EQ(status.firmware_version(), "1.0.0");
   EXPECT_EQ(status.critic_source(), ckpt_path);
   EXPECT_NEAR(status.eps2(), std::stod(eps2), 1e-3);
@@ -267,23 +252,9 @@ TEST_F(LimbGatewaySystem, DiamondStaysInsideFilteredLeavesUnfilteredAndAKilledGa
 
   // 5. A new gateway process takes over the same limb (the last one was killed).
   const int64_t restarted_ms = WallMs();
-  gateway = std::make_unique<ChildProcess>(
-      std::vector<std::string>{COSAFE_GATEWAY_BINARY, "--serial", link, "--experiment", spec_path,
-                               "--critic-checkpoint", ckpt_path, "--eps2", eps2, "--metrics-db", dir + "/sessions.db", "--listen", "127.0.0.1:0",
-                               "--activate", "--allow-unfiltered-sequences"},
-      dir + "/gateway2.log");
-  port.clear();
-  ASSERT_TRUE(WaitFor([&] {
-    port = Match(gateway->Log(), "gRPC on 127\\.0\\.0\\.1:([0-9]+)");
-    return !port.empty();
-  }, std::chrono::milliseconds(15000))) << gateway->Log();
-  stub = v1::LimbGateway::NewStub(
-      grpc::CreateChannel("127.0.0.1:" + port, grpc::InsecureChannelCredentials()));
-  ASSERT_TRUE(WaitFor([&] {
-    v1::GetStatusRequest req;
-    return stub->GetStatus(Ctx(2).get(), req, &status).ok() &&
-           status.lifecycle() == v1::LIFECYCLE_STATE_ACTIVE;
-  }, std::chrono::milliseconds(10000))) << gateway->Log();
+  gateway = StartGateway(link, dir + "/gateway2.log", dir + "/sessions.db");
+  stub = ConnectActive(*gateway, &status);
+  ASSERT_NE(stub, nullptr) << gateway->Log();
 
   // 6. The same sequence unfiltered leaves the circle.
   v1::RunSequenceRequest raw_req;
