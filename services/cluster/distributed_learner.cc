@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "libs/core/logging.h"
 #include "libs/core/status.h"
 
 namespace cosafe::services {
@@ -72,7 +73,32 @@ absl::Status DistributedLearner::Start(const std::function<bool()>& stop_request
     if (reachable.ok()) break;
     if (!absl::IsUnavailable(reachable) || left <= 500) return reachable;
   }
+  COSAFE_RETURN_IF_ERROR(FailOrphanedRuns());
   return learner_->Start();
+}
+
+absl::Status DistributedLearner::FailOrphanedRuns() {
+  const std::string& id = options_.learner.instance_id;
+  if (id.empty()) return absl::OkStatus();
+  store::RunFilter running;
+  running.status = store::RunStatus::kRunning;
+  COSAFE_ASSIGN_OR_RETURN(const std::vector<store::RunRecord> runs, reader_->ListRuns(running));
+  for (const store::RunRecord& run : runs) {
+    COSAFE_ASSIGN_OR_RETURN(const auto tags, reader_->GetTags(run.run_id));
+    const auto it = tags.find("learner");
+    if (it == tags.end() || it->second != id) continue;
+    const std::string reason = absl::StrCat(
+        "the learner (instance ", id,
+        ") stopped while the run was RUNNING (killed or crashed); the restarted learner found "
+        "it and did not resume it (resuming from a checkpoint is not implemented): its metrics "
+        "up to the crash are kept");
+    cluster_->ReleaseOrphanRun(run.run_id);
+    COSAFE_RETURN_IF_ERROR(metrics_->SetRunStatus(run.run_id, store::RunStatus::kFailed, reason));
+    ++orphans_failed_;
+    COSAFE_LOG_WARN("learner: run {} was left RUNNING by a previous learner {}: marked FAILED",
+                    run.run_id, id);
+  }
+  return absl::OkStatus();
 }
 
 void DistributedLearner::Stop() {

@@ -37,8 +37,10 @@ class DistributedLearner {
       transport::Bus* bus, DistributedLearnerOptions options);
   ~DistributedLearner();
 
-  // Waits until the services and the metrics store answer, then starts
-  // the learner. Unavailable naming the first service that did not answer;
+  // Waits until the services and the metrics store answer, marks the runs
+  // a previous learner with the same LearnerOptions::instance_id left
+  // RUNNING as FAILED with the reason (and releases them on the services:
+  // that learner was killed), then starts the learner. Unavailable naming the first service that did not answer;
   // Cancelled as soon as `stop_requested` (optional, polled about every
   // 100 ms) returns true, so a signal is not ignored while waiting.
   absl::Status Start(const std::function<bool()>& stop_requested = nullptr);
@@ -49,9 +51,12 @@ class DistributedLearner {
   LearnerService& learner() { return *learner_; }
   MetricsReader& reader() { return *reader_; }
   RemoteClusterControl& cluster() { return *cluster_; }
+  // Runs FailOrphanedRuns marked FAILED at Start.
+  int orphans_failed() const { return orphans_failed_; }
 
  private:
   DistributedLearner() = default;
+  absl::Status FailOrphanedRuns();
 
   DistributedLearnerOptions options_;
   std::unique_ptr<RemoteClusterControl> cluster_;
@@ -59,6 +64,7 @@ class DistributedLearner {
   std::unique_ptr<GrpcMetricsReader> reader_;
   std::unique_ptr<LearnerService> learner_;
   bool stopped_ = false;
+  int orphans_failed_ = 0;
 };
 
 }  // namespace cosafe::services

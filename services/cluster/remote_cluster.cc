@@ -257,6 +257,48 @@ absl::Status RemoteClusterControl::StartEnvSim(const EnvSimRunConfig& config) {
       absl::StrCat("EnvSim.Start at ", address));
 }
 
+bool RemoteClusterControl::RecoverEnvSim(const EnvSimRunConfig& config) {
+  std::string address;
+  {
+    absl::MutexLock lock(&mu_);
+    auto it = runs_.find(config.run_id);
+    if (it == runs_.end()) return false;
+    auto sim = it->second.env_sims.find(config.env_id);
+    if (sim == it->second.env_sims.end()) return false;
+    address = sim->second;
+  }
+  envsim::EnvSim::Stub* stub = StubFor(address);
+  envsim::GetStatsRequest r;
+  r.set_run_id(config.run_id);
+  r.set_env_id(config.env_id);
+  envsim::EnvSimStats out;
+  const grpc::Status s = stub->GetStats(ContextWithDeadline(1000).get(), r, &out);
+  if (s.error_code() != grpc::StatusCode::NOT_FOUND) return false;
+  envsim::ConfigureRequest configure;
+  *configure.mutable_config() = ToEnvSimConfig(config);
+  envsim::ConfigureResponse configured;
+  grpc::Status c =
+      stub->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), configure, &configured);
+  if (c.ok()) {
+    envsim::StartRequest start;
+    start.set_run_id(config.run_id);
+    start.set_env_id(config.env_id);
+    envsim::StartResponse started;
+    c = stub->Start(ContextWithDeadline(options_.call_deadline_ms).get(), start, &started);
+  }
+  if (!c.ok()) {
+    COSAFE_LOG_WARN("remote cluster: run {}: restarting env-sim env_id {} at {}: {}",
+                    config.run_id, config.env_id, address, c.error_message());
+    return false;
+  }
+  ++reconfigures_;
+  COSAFE_LOG_WARN(
+      "remote cluster: the env-sim at {} lost run {} env_id {} (restarted?): configured again "
+      "from vector step {} with {} transitions left",
+      address, config.run_id, config.env_id, config.first_step, config.max_transitions);
+  return true;
+}
+
 void RemoteClusterControl::StopRun(const std::string& run_id) {
   RunState run;
   {
@@ -269,6 +311,24 @@ void RemoteClusterControl::StopRun(const std::string& run_id) {
     run = std::move(it->second);
     runs_.erase(it);
   }
+  ReleaseServices(run_id, run);
+}
+
+void RemoteClusterControl::ReleaseOrphanRun(const std::string& run_id) {
+  RunState run;
+  run.has_policy = true;
+  run.has_filter = true;
+  (void)EnvSimCount();  // resolves the env-sim addresses
+  {
+    absl::MutexLock lock(&mu_);
+    for (size_t k = 0; k < env_addresses_.size(); ++k) {
+      run.env_sims[static_cast<uint32_t>(k)] = env_addresses_[k];
+    }
+  }
+  ReleaseServices(run_id, run);
+}
+
+void RemoteClusterControl::ReleaseServices(const std::string& run_id, const RunState& run) {
   const auto log_error = [&](const grpc::Status& s, absl::string_view what) {
     if (!s.ok() && s.error_code() != grpc::StatusCode::UNIMPLEMENTED) {
       COSAFE_LOG_WARN("remote cluster: run {}: {}: {}", run_id, std::string(what),

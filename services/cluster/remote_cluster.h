@@ -20,7 +20,9 @@
 // is configured again from the run's stored config — the policy server's
 // random warm-up shortened by the transitions already stepped — and then
 // receives the newest weights from the transient-local PolicyUpdate topic,
-// so the run continues (reconfigures() counts these).
+// so the run continues (reconfigures() counts these). A restarted env-sim
+// is noticed by the learner, which stops receiving its transitions, and
+// configured again through RecoverEnvSim.
 #pragma once
 
 #include <atomic>
@@ -73,7 +75,15 @@ class RemoteClusterControl final : public ClusterControl {
   absl::Status StartPolicyServer(const PolicyRunConfig& config) override;
   absl::Status StartSafetyFilter(const SafetyFilterRunConfig& config) override;
   absl::Status StartEnvSim(const EnvSimRunConfig& config) override;
+  // GetStats of the run's env_id at the address it was started on:
+  // NOT_FOUND (restarted, idle) configures and starts it again (counted in
+  // reconfigures()).
+  bool RecoverEnvSim(const EnvSimRunConfig& config) override;
   void StopRun(const std::string& run_id) override;
+  // Stops and releases `run_id` on every service and every env-sim address
+  // (env_id k on the k-th), whether or not this process started it: a
+  // restarted learner cleans up the runs its predecessor left (issue 9).
+  void ReleaseOrphanRun(const std::string& run_id);
   RunServiceStats Stats(const std::string& run_id) override;
   int EnvSimCount() const override;
 
@@ -93,6 +103,7 @@ class RemoteClusterControl final : public ClusterControl {
   explicit RemoteClusterControl(RemoteClusterOptions options);
   void WatchdogLoop();
   void CheckRun(const std::string& run_id);
+  void ReleaseServices(const std::string& run_id, const RunState& run);
   // The (cached) stub of the env-sim at `address`; stubs live as long as
   // the cluster.
   ::cosafe::envsim::v1::EnvSim::Stub* StubFor(const std::string& address) const;

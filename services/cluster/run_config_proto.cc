@@ -50,6 +50,7 @@ namespace cosafe::services {
                        : (config.spec.has_num_envs() ? config.spec.num_envs() : 1));
   out.set_seed(config.seed);
   out.set_max_steps(config.max_transitions);
+  out.set_first_step(config.first_step);
   return out;
 }
 

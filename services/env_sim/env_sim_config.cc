@@ -71,6 +71,7 @@ absl::StatusOr<EnvSimOptions> EnvSimOptionsFromConfig(const cosafe::envsim::v1::
   o.num_envs = config.has_num_envs() ? config.num_envs() : 1;
   o.seed = config.seed();
   o.max_transitions = config.max_steps();
+  o.first_step = config.first_step();
   o.resend_interval = absl::Milliseconds(
       config.has_action_timeout_ms() ? config.action_timeout_ms() : kDefaultActionTimeoutMs);
   // A hosted sim serves a learner in another process: wait for discovery.

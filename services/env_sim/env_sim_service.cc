@@ -121,6 +121,7 @@ absl::Status EnvSimService::Start() {
       absl::SleepFor(absl::Milliseconds(5));
     }
   }
+  step_.store(options_.first_step, std::memory_order_relaxed);
   start_ns_.store(SteadyNowNs(), std::memory_order_release);
   worker_ = std::thread([this] { Run(); });
   return absl::OkStatus();

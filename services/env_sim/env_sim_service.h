@@ -72,6 +72,9 @@ struct EnvSimOptions {
   // Env transitions (N per vector step) after which no observation is
   // published any more; 0 = unbounded; >= 0. Default 0.
   int64_t max_transitions = 0;
+  // Vector step number of the first observation (a restarted env-sim
+  // continues its run's step sequence); default 0.
+  uint64_t first_step = 0;
   // How long a publish refused by back-pressure is retried before the
   // service fails; > 0. Default 30 s.
   absl::Duration publish_timeout = absl::Seconds(30);

@@ -41,6 +41,7 @@ struct EnvSimRunConfig {
   uint64_t seed = 0;                              // VecEnv seed
   int num_envs = 0;                               // instances of this env-sim; 0 = the spec's num_envs
   int64_t max_transitions = 0;                    // env transitions to run, >= 1
+  uint64_t first_step = 0;                        // vector step of the first observation; default 0
 };
 
 // Counters of a run's services (zero where a service is not running).
@@ -64,6 +65,17 @@ class ClusterControl {
   virtual absl::Status StartPolicyServer(const PolicyRunConfig& config) = 0;
   virtual absl::Status StartSafetyFilter(const SafetyFilterRunConfig& config) = 0;
   virtual absl::Status StartEnvSim(const EnvSimRunConfig& config) = 0;
+  // Fault recovery (issue 9): when env-sim `config.env_id` no longer has
+  // the run (its process was restarted and came back idle), configures and
+  // starts it again with `config` (the learner sets first_step to the next
+  // step it expects from that env_id and max_transitions to what is left)
+  // and returns true. False when the env-sim still has the run or cannot be
+  // reached yet (the caller asks again later). Default: false (embedded:
+  // the services live and die with the learner's process).
+  virtual bool RecoverEnvSim(const EnvSimRunConfig& config) {
+    (void)config;
+    return false;
+  }
   // Stops and removes every service of the run (idempotent).
   virtual void StopRun(const std::string& run_id) = 0;
   virtual RunServiceStats Stats(const std::string& run_id) = 0;

@@ -165,16 +165,25 @@ class TransitionFeed {
 
 constexpr uint64_t kEnvShardSeedStream = 31;
 
-// Starts the run's env-sims (ClusterControl::EnvSimCount of them, env_id
-// 0..k-1) with `num_envs` instances split over them; returns the joiner of
-// their transitions. Shard 0 keeps the run's VecEnv seed; shard k > 0 uses
-// DeriveSeed(seed, 31 + k). Each shard's budget is the vector steps the run
-// needs times its instances.
-absl::StatusOr<TransitionJoiner> StartEnvSims(ClusterControl* cluster, const EnvSimRunConfig& base,
-                                              int num_envs) {
+// A run's env-sims (env_id 0..k-1) and the joiner of their transitions.
+struct EnvSimShards {
+  EnvSimRunConfig base;            // the run-level config
+  std::vector<EnvSimRunConfig> configs;  // as started, per env_id
+  TransitionJoiner joiner;
+  int restarts = 0;                // env-sims configured again (RecoverEnvSim)
+};
+
+// Starts the run's env-sims (ClusterControl::EnvSimCount of them) with
+// `num_envs` instances split over them. Shard 0 keeps the run's VecEnv
+// seed; shard k > 0 uses DeriveSeed(seed, 31 + k). Each shard's budget is
+// the vector steps the run needs times its instances.
+absl::StatusOr<EnvSimShards> StartEnvSims(ClusterControl* cluster, const EnvSimRunConfig& base,
+                                          int num_envs) {
   // More env-sims than instances: the extra ones stay idle for this run.
   COSAFE_ASSIGN_OR_RETURN(const std::vector<int> shards,
                           SplitEnvs(num_envs, std::min(cluster->EnvSimCount(), num_envs)));
+  COSAFE_ASSIGN_OR_RETURN(TransitionJoiner joiner, TransitionJoiner::Create(shards));
+  EnvSimShards out{base, {}, std::move(joiner)};
   const int64_t vector_steps = (base.max_transitions + num_envs - 1) / num_envs;
   for (size_t k = 0; k < shards.size(); ++k) {
     EnvSimRunConfig env = base;
@@ -183,29 +192,64 @@ absl::StatusOr<TransitionJoiner> StartEnvSims(ClusterControl* cluster, const Env
     env.seed = k == 0 ? base.seed : core::DeriveSeed(base.seed, kEnvShardSeedStream + k);
     env.max_transitions = shards.size() == 1 ? base.max_transitions : vector_steps * shards[k];
     COSAFE_RETURN_IF_ERROR(cluster->StartEnvSim(env));
+    out.configs.push_back(env);
   }
-  return TransitionJoiner::Create(shards);
+  return out;
+}
+
+// Silence from the lagging env-sim this long: ask the cluster whether it
+// lost the run (its process was killed and restarted) and start it again.
+constexpr absl::Duration kEnvSimRecoveryCheck = absl::Seconds(2);
+constexpr uint64_t kEnvRestartSeedStream = 1000;
+
+// Asks the cluster to restart the lagging env-sim from the next step the
+// joiner expects of it, with the rest of its budget and a fresh seed (its
+// interrupted episodes are gone; new ones start from a reset).
+void RecoverLaggingEnvSim(ClusterControl* cluster, EnvSimShards& shards) {
+  const uint32_t k = shards.joiner.lagging_shard();
+  EnvSimRunConfig again = shards.configs[k];
+  const uint64_t next = shards.joiner.next_step(k);
+  again.first_step = next;
+  again.max_transitions = std::max<int64_t>(
+      0, shards.configs[k].max_transitions - static_cast<int64_t>(next) * again.num_envs);
+  again.seed = core::DeriveSeed(shards.configs[k].seed,
+                                kEnvRestartSeedStream + static_cast<uint64_t>(shards.restarts));
+  if (again.max_transitions == 0) return;
+  if (cluster->RecoverEnvSim(again)) {
+    ++shards.restarts;
+    COSAFE_LOG_WARN("learner: run {}: env-sim env_id {} lost the run; started again at step {}",
+                    again.run_id, k, next);
+  }
 }
 
 // The next joined vector step; DeadlineExceeded when no transition came for
-// `timeout` (at env step `steps`).
+// `timeout` (at env step `steps`). Every kEnvSimRecoveryCheck of silence
+// the lagging env-sim is checked for a restart (RecoverLaggingEnvSim).
 absl::StatusOr<transport::TransitionBatch> NextTransition(
-    transport::Subscriber<transport::TransitionBatch>& sub, TransitionJoiner& joiner,
-    absl::Duration timeout, int64_t steps) {
+    transport::Subscriber<transport::TransitionBatch>& sub, ClusterControl* cluster,
+    EnvSimShards& shards, absl::Duration timeout, int64_t steps) {
+  TransitionJoiner& joiner = shards.joiner;
   // The timeout counts from the last joined step: one shard that stopped
   // cannot hide behind the others' batches.
   const absl::Time deadline = absl::Now() + timeout;
+  absl::Time next_check = absl::Now() + kEnvSimRecoveryCheck;
   for (;;) {
     if (std::optional<transport::TransitionBatch> joined = joiner.Pop()) return *std::move(joined);
-    std::optional<transport::TransitionBatch> t =
-        sub.Take(std::max(deadline - absl::Now(), absl::ZeroDuration()));
-    if (!t.has_value()) {
+    const absl::Time now = absl::Now();
+    if (now >= deadline) {
       return absl::DeadlineExceededError(absl::StrCat(
           "no transition from env-sim", joiner.num_shards() > 1 ? " env_id " : "",
           joiner.num_shards() > 1 ? absl::StrCat(joiner.lagging_shard()) : "", " for ",
           absl::FormatDuration(timeout), " (at env step ", steps, ")"));
     }
+    if (now >= next_check) {
+      RecoverLaggingEnvSim(cluster, shards);
+      next_check = absl::Now() + kEnvSimRecoveryCheck;
+    }
+    std::optional<transport::TransitionBatch> t = sub.Take(std::min(deadline, next_check) - now);
+    if (!t.has_value()) continue;
     COSAFE_RETURN_IF_ERROR(joiner.Push(*std::move(t)));
+    next_check = absl::Now() + kEnvSimRecoveryCheck;
   }
 }
 
@@ -333,11 +377,13 @@ absl::StatusOr<std::vector<std::string>> LearnerService::Submit(const v1::Experi
     COSAFE_ASSIGN_OR_RETURN(std::string run_id,
                             metrics_->CreateRun(spec.name(), run_name, spec_text, seeds[k]));
     COSAFE_RETURN_IF_ERROR(metrics_->LogParams(run_id, params));
-    COSAFE_RETURN_IF_ERROR(metrics_->SetTags(
-        run_id, {{"recipe", experiment::IsCoSafeRecipeSpec(spec)     ? "co_safe"
-                            : experiment::IsQFilterRecipeSpec(spec) ? "q_filter"
-                                                                    : "off_policy"},
-                 {"seed", absl::StrCat(seeds[k])}}));
+    std::map<std::string, std::string> tags = {
+        {"recipe", experiment::IsCoSafeRecipeSpec(spec)     ? "co_safe"
+                   : experiment::IsQFilterRecipeSpec(spec) ? "q_filter"
+                                                           : "off_policy"},
+        {"seed", absl::StrCat(seeds[k])}};
+    if (!options_.instance_id.empty()) tags["learner"] = options_.instance_id;
+    COSAFE_RETURN_IF_ERROR(metrics_->SetTags(run_id, tags));
     auto run = std::make_shared<Run>();
     run->run_id = run_id;
     run->spec = spec;
@@ -537,7 +583,7 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   env.spec = run.spec;
   env.seed = run.seed;
   env.max_transitions = total;
-  COSAFE_ASSIGN_OR_RETURN(TransitionJoiner joiner, StartEnvSims(cluster_, env, n));
+  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims, StartEnvSims(cluster_, env, n));
 
   TransitionFeed feed(n);
   rl::EpisodeTracker tracker(n);
@@ -566,7 +612,7 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
     if (run.cancel) return absl::CancelledError("cancelled during training");
     COSAFE_ASSIGN_OR_RETURN(
         std::optional<transport::TransitionBatch> t,
-        NextTransition(*transitions, joiner, options_.transition_timeout, steps));
+        NextTransition(*transitions, cluster_, env_sims, options_.transition_timeout, steps));
     COSAFE_RETURN_IF_ERROR(feed.Accept(*t, steps + n));
     steps += n;
     ++vector_steps;
@@ -630,6 +676,9 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   points.Add("eval/task/mean_cost", steps, eval.mean_cost);
   points.Add("eval/task/episodes", steps, eval.episodes);
   points.Add("pipeline/env_vector_steps", steps, static_cast<double>(stats.env_vector_steps));
+  if (env_sims.restarts > 0) {
+    points.Add("pipeline/env_sim_restarts", steps, static_cast<double>(env_sims.restarts));
+  }
   points.Add("pipeline/policy_answered", steps, static_cast<double>(stats.policy_answered));
   points.Add("pipeline/policy_swaps", steps, static_cast<double>(stats.policy_swaps));
   points.Add("pipeline/filter_decisions", steps, static_cast<double>(stats.filter_decisions));
@@ -719,7 +768,7 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   env.spec = run.spec;
   env.seed = opts.seed;
   env.max_transitions = opts.total_steps;
-  COSAFE_ASSIGN_OR_RETURN(TransitionJoiner joiner, StartEnvSims(cluster_, env, opts.num_envs));
+  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims, StartEnvSims(cluster_, env, opts.num_envs));
 
   // ---- training -----------------------------------------------------------
   TransitionFeed feed(opts.num_envs);
@@ -748,7 +797,8 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
     const Clock::time_point wait_start = Clock::now();
     COSAFE_ASSIGN_OR_RETURN(
         std::optional<transport::TransitionBatch> t,
-        NextTransition(*transitions, joiner, options_.transition_timeout, trainer->steps()));
+        NextTransition(*transitions, cluster_, env_sims, options_.transition_timeout,
+                       trainer->steps()));
     wait_seconds += SecondsSince(wait_start);
     COSAFE_RETURN_IF_ERROR(feed.Accept(*t, trainer->steps() + t->num_envs()));
     COSAFE_RETURN_IF_ERROR(trainer->ObserveVecStep(t->obs, t->action, feed.result()));
@@ -929,6 +979,9 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
     points.Add("limb/sequence_time_s", step, limb->hardware.sequence_time_s);
   }
   points.Add("pipeline/env_vector_steps", step, static_cast<double>(stats.env_vector_steps));
+  if (env_sims.restarts > 0) {
+    points.Add("pipeline/env_sim_restarts", step, static_cast<double>(env_sims.restarts));
+  }
   points.Add("pipeline/env_stale_actions", step, static_cast<double>(stats.env_stale_actions));
   points.Add("pipeline/policy_answered", step, static_cast<double>(stats.policy_answered));
   points.Add("pipeline/policy_swaps", step, static_cast<double>(stats.policy_swaps));

@@ -92,6 +92,11 @@ struct LearnerOptions {
   int64_t policy_sync_every = 8;       // vector steps between PolicyUpdates, >= 1; default 8
   int64_t metrics_every_steps = 1000;  // env steps between training metric logs, >= 1; default 1000
   int eval_trajectories = 10;          // evaluation trajectories stored per policy, >= 0; default 10
+  // Tagged on every run it creates as tag "learner" (issue 9): a learner
+  // restarted with the same id after a crash recognises its RUNNING runs
+  // (DistributedLearner marks them FAILED with the reason). "" = no tag;
+  // default "".
+  std::string instance_id;
 };
 
 absl::Status ValidateLearnerOptions(const LearnerOptions& options);

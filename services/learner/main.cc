@@ -82,6 +82,9 @@ int main(int argc, char** argv) {
   app.add_option("--wait-ms", distributed.reachable_timeout_ms,
                  "distributed: wait this long for the services at start")
       ->capture_default_str();
+  app.add_option("--instance-id", distributed.learner.instance_id,
+                 "distributed: this learner's id, tagged on its runs; a restart with the same id "
+                 "marks the runs it left RUNNING as FAILED (default: the --listen address)");
   metrics->excludes(experiment);
   // TLS and token of the Experiments API; the same certificate, key and
   // token (with --tls-ca) on the calls to the services in distributed mode.
@@ -120,6 +123,7 @@ int main(int argc, char** argv) {
   }
 
   if (is_distributed) {
+    if (distributed.learner.instance_id.empty()) distributed.learner.instance_id = listen;
     if (absl::Status s = ValidateDistributedLearnerOptions(distributed); !s.ok()) {
       return Fail(s, 2);
     }

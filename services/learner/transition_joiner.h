@@ -40,6 +40,8 @@ class TransitionJoiner {
   // The env_id with the fewest batches received (the one a join waits for).
   uint32_t lagging_shard() const;
   int num_shards() const { return static_cast<int>(shard_envs_.size()); }
+  // The step Push expects next from `shard` (< num_shards()).
+  uint64_t next_step(uint32_t shard) const { return next_push_step_[shard]; }
 
  private:
   explicit TransitionJoiner(std::vector<int> shard_envs, int max_pending);

@@ -99,3 +99,19 @@ if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
   add_dependencies(system_distributed_cluster_system_test cosafe cosafe-learner
     cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
 endif()
+
+# Faults of the distributed cluster (issue 9): services killed mid-run and
+# started again, the learner killed, SIGTERM (loopback-only netns).
+if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
+   AND TARGET cosafe-health AND TARGET cosafe::transport_fastdds
+   AND TARGET cosafe::transport_cyclonedds)
+  cosafe_test(system_cluster_fault_system_test
+    SOURCES cluster_fault_system_test.cc
+    DEPS cosafe::store cosafe::core
+    LABELS system NETNS TIMEOUT 1200)
+  target_compile_definitions(system_cluster_fault_system_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BUILD_DIR="${PROJECT_BINARY_DIR}"
+    COSAFE_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(system_cluster_fault_system_test cosafe cosafe-learner
+    cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
+endif()
