@@ -76,12 +76,16 @@ int Query(const std::string& db_path, const std::string& server, Command command
   return ExitCodeFor(command(reader));
 }
 
-void AddSourceOptions(CLI::App* app, std::string* db, std::string* server) {
+// --db or --server, and the TLS flags of --server (grpc_security.h:
+// --tls-ca, --tls-server-name, --tls-cert, --tls-key, --token-file).
+void AddSourceOptions(CLI::App* app, std::string* db, std::string* server,
+                      services::GrpcClientSecurityOptions* security) {
   CLI::Option* db_option =
       app->add_option("--db", *db, "SQLite metrics database")->capture_default_str();
   app->add_option("--server", *server,
                   "Read a remote metrics store (cosafe-metrics-store) at HOST:PORT instead")
       ->excludes(db_option);
+  services::AddGrpcClientSecurityFlags(app, security, /*identity_flags=*/true);
 }
 
 int Main(int argc, char** argv) {
@@ -114,9 +118,10 @@ int Main(int argc, char** argv) {
 
   std::string db = kDefaultDb;
   std::string server;  // --server of the query commands; "" = --db
+  services::GrpcClientSecurityOptions client_security;  // TLS of every --server call
   RunsArgs runs_args;
   CLI::App* runs = app.add_subcommand("runs", "List runs, newest first");
-  AddSourceOptions(runs, &db, &server);
+  AddSourceOptions(runs, &db, &server, &client_security);
   runs->add_option("--experiment,-e", runs_args.experiment, "Only this experiment");
   runs->add_option("--status,-s", runs_args.status,
                    "Only this status: RUNNING, FINISHED, FAILED or CANCELLED");
@@ -127,7 +132,7 @@ int Main(int argc, char** argv) {
   CLI::App* show = app.add_subcommand("show", "One run: record, params, metrics, episodes");
   show->add_option("RUN", show_args.run, "Run id or a unique prefix (>= 6 characters)")
       ->required();
-  AddSourceOptions(show, &db, &server);
+  AddSourceOptions(show, &db, &server, &client_security);
 
   MetricsArgs metrics_args;
   CLI::App* metrics = app.add_subcommand("metrics", "A run's metric series");
@@ -136,7 +141,7 @@ int Main(int argc, char** argv) {
   metrics->add_option("--key,-k", metrics_args.keys, "Only this key (repeatable)")
       ->allow_extra_args(false);
   metrics->add_flag("--csv", metrics_args.csv, "CSV on stdout: key,step,timestamp_ms,value");
-  AddSourceOptions(metrics, &db, &server);
+  AddSourceOptions(metrics, &db, &server, &client_security);
 
   CompareArgs compare_args;
   CLI::App* compare = app.add_subcommand("compare", "Runs side by side");
@@ -146,7 +151,7 @@ int Main(int argc, char** argv) {
   compare->add_option("--key,-k", compare_args.keys,
                       "Only this metric key (repeatable; default: keys every run has)")
       ->allow_extra_args(false);
-  AddSourceOptions(compare, &db, &server);
+  AddSourceOptions(compare, &db, &server, &client_security);
 
   SubmitArgs submit_args;
   CLI::App* submit = app.add_subcommand("submit", "Submit an experiment file to a learner (--server)");
@@ -161,7 +166,6 @@ int Main(int argc, char** argv) {
   submit->add_flag("--watch,-w", submit_args.watch, "Follow the runs to their end");
   // --tls-ca, --tls-server-name, --tls-cert, --tls-key, --token-file of the
   // Experiments API calls (services/common/grpc_security.h).
-  services::GrpcClientSecurityOptions client_security;
   services::AddGrpcClientSecurityFlags(submit, &client_security, /*identity_flags=*/true);
 
   WatchArgs watch_args;
@@ -185,7 +189,7 @@ int Main(int argc, char** argv) {
                      "3 = Tables 3.1-3.2, Figs. 3.5, 3.7-3.8")
       ->check(CLI::IsMember({2, 3}));
   report->add_option("-o,--out", report_dir, "Output directory")->required();
-  AddSourceOptions(report, &db, &server);
+  AddSourceOptions(report, &db, &server, &client_security);
 
   try {
     app.parse(argc, argv);
@@ -209,10 +213,10 @@ int Main(int argc, char** argv) {
     run_args.report = !no_report;
     return RunCommand(run_args);
   }
-  if (*submit || *watch) {
-    if (absl::Status s = services::SetProcessGrpcClientSecurity(client_security); !s.ok()) {
-      return ExitCodeFor(s);
-    }
+  // Every --server command (submit, watch, and the queries of a remote
+  // metrics store) calls with these.
+  if (absl::Status s = services::SetProcessGrpcClientSecurity(client_security); !s.ok()) {
+    return ExitCodeFor(s);
   }
   if (*submit) return ExitCodeFor(SubmitCommand(submit_args, std::cout));
   if (*watch) return ExitCodeFor(WatchCommand(watch_args, std::cout));

@@ -34,6 +34,9 @@ endif()
 
 # cosafe-health: grpc.health.v1 probe for container health checks and the
 # local cluster launcher (deploy/); raw bytes, Debian ships no health.proto.
-add_executable(cosafe-health health_probe_main.cc)
-target_link_libraries(cosafe-health PRIVATE gRPC::grpc++ CLI11::CLI11)
-cosafe_warnings(cosafe-health)
+# --tls-ca etc. through grpc_security.h (cosafe::service_grpc).
+if(TARGET cosafe::service_grpc)
+  add_executable(cosafe-health health_probe_main.cc)
+  target_link_libraries(cosafe-health PRIVATE cosafe::service_grpc gRPC::grpc++ CLI11::CLI11)
+  cosafe_warnings(cosafe-health)
+endif()

@@ -3,6 +3,12 @@
 // launcher (deploy/local/cosafe-local-cluster).
 //
 //   cosafe-health HOST:PORT [--service NAME] [--timeout-ms N] [--wait-ms N]
+//                 [--tls-ca FILE [--tls-server-name NAME] [--tls-cert F --tls-key F]]
+//
+// With --tls-ca the probe speaks TLS (a server started with --tls-cert),
+// verifying the server's certificate against the CA; --tls-cert/--tls-key
+// present a client certificate to a server that requires one
+// (--tls-client-ca). Health is a read call: no token is needed.
 //
 // One grpc.health.v1.Health/Check call per attempt, each with a deadline of
 // --timeout-ms; attempts repeat (about every 100 ms) until the answer is
@@ -30,6 +36,7 @@
 #include "CLI/CLI.hpp"
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
+#include "services/common/grpc_security.h"
 
 namespace {
 
@@ -46,6 +53,7 @@ struct ProbeOptions {
   std::string service;     // health service name; "" = the server as a whole (default)
   int64_t timeout_ms = 1000;  // deadline of one Check call, ms, >= 1; default 1000
   int64_t wait_ms = 0;        // keep retrying for this long, ms, >= 0; default 0 (one attempt)
+  cosafe::services::GrpcClientSecurityOptions security;  // TLS of the call; default plaintext
 };
 
 // The outcome of one attempt.
@@ -119,18 +127,27 @@ std::string Flatten(const grpc::ByteBuffer& buffer) {
 // reconnect backoff, so a server that comes up during --wait-ms is seen on
 // the next attempt (a shared subchannel would sit in its backoff for up to
 // seconds). Proxies are off: a probe of 127.0.0.1 must not leave the host.
-std::shared_ptr<grpc::Channel> ProbeChannel(const std::string& address) {
+// Null with `error` set when the TLS files cannot be loaded.
+std::shared_ptr<grpc::Channel> ProbeChannel(const ProbeOptions& options, std::string* error) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_ENABLE_HTTP_PROXY, 0);
   args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 500);
-  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+  auto channel = cosafe::services::MakeSecureChannel(options.address, options.security, args);
+  if (!channel.ok()) {
+    *error = std::string(channel.status().message());
+    return nullptr;
+  }
+  return *std::move(channel);
 }
 
 Attempt CheckOnce(const ProbeOptions& options) {
-  grpc::GenericStub stub(ProbeChannel(options.address));
+  std::string error;
+  std::shared_ptr<grpc::Channel> channel = ProbeChannel(options, &error);
+  if (channel == nullptr) return {kExitUsage, error};
+  grpc::GenericStub stub(channel);
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() +
                        std::chrono::milliseconds(options.timeout_ms));
@@ -183,6 +200,10 @@ std::string ValidateProbeOptions(const ProbeOptions& options) {
     return "--timeout-ms must be >= 1, got " + std::to_string(options.timeout_ms);
   }
   if (options.wait_ms < 0) return "--wait-ms must be >= 0, got " + std::to_string(options.wait_ms);
+  if (absl::Status s = cosafe::services::ValidateGrpcClientSecurityOptions(options.security);
+      !s.ok()) {
+    return std::string(s.message());
+  }
   return "";
 }
 
@@ -198,6 +219,7 @@ int main(int argc, char** argv) {
   app.add_option("--timeout-ms", options.timeout_ms, "deadline of one Check call, ms (default 1000)");
   app.add_option("--wait-ms", options.wait_ms,
                  "retry until SERVING for up to this long, ms (default 0: one attempt)");
+  cosafe::services::AddGrpcClientSecurityFlags(&app, &options.security, /*identity_flags=*/true);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -217,7 +239,7 @@ int main(int argc, char** argv) {
   while (true) {
     ++attempts;
     attempt = CheckOnce(options);
-    if (attempt.exit_code == kExitServing) break;
+    if (attempt.exit_code == kExitServing || attempt.exit_code == kExitUsage) break;
     const auto now = std::chrono::steady_clock::now();
     if (now + kRetryInterval > give_up) break;
     std::this_thread::sleep_for(kRetryInterval);

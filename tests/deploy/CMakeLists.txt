@@ -8,7 +8,7 @@ if(TARGET cosafe-health)
     DEPS gRPC::grpc++
     LABELS unit TIMEOUT 120)
   target_compile_definitions(deploy_health_probe_test PRIVATE
-    COSAFE_HEALTH_BINARY="$<TARGET_FILE:cosafe-health>")
+    COSAFE_HEALTH_BINARY="$<TARGET_FILE:cosafe-health>" COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(deploy_health_probe_test cosafe-health)
 endif()
 

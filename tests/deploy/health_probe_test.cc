@@ -3,11 +3,18 @@
 // service: the exit code is 0 for SERVING, 1 for NOT_SERVING or an unknown
 // service name, 2 for a dead port, 64 for bad arguments, and --wait-ms
 // keeps retrying until a status flips to SERVING or a late server comes up.
+// Over TLS (certificates from deploy/security/make-grpc-certs.sh): --tls-ca
+// probes a TLS server, a plaintext probe of it is unreachable, and a server
+// requiring client certificates answers only a probe with --tls-cert/--tls-key.
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -188,6 +195,88 @@ TEST(HealthProbeArgsTest, BadArgumentsExitSixtyFour) {
   EXPECT_EQ(RunProbe({"127.0.0.1:70000"}).exit_code, 64);
   EXPECT_EQ(RunProbe({"127.0.0.1:50051", "--timeout-ms", "0"}).exit_code, 64);
   EXPECT_EQ(RunProbe({"127.0.0.1:50051", "--wait-ms", "-1"}).exit_code, 64);
+}
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+class HealthProbeTlsTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    char tmpl[] = "/tmp/cosafe-health-tls-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    dir_ = tmpl;
+    const std::string script =
+        std::string(COSAFE_SOURCE_DIR) + "/deploy/security/make-grpc-certs.sh";
+    ASSERT_EQ(std::system((script + " " + dir_ + " >/dev/null").c_str()), 0);
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  void TearDown() override {
+    if (server_ != nullptr) server_->Shutdown(std::chrono::system_clock::now());
+  }
+  // A TLS health server on 127.0.0.1; with `require_client_cert` it
+  // verifies client certificates against the CA.
+  std::string StartTlsServer(bool require_client_cert) {
+    grpc::SslServerCredentialsOptions ssl(
+        require_client_cert ? GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY
+                            : GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE);
+    ssl.pem_key_cert_pairs.push_back({ReadAll(dir_ + "/server.key"), ReadAll(dir_ + "/server.pem")});
+    if (require_client_cert) ssl.pem_root_certs = ReadAll(dir_ + "/ca.pem");
+    generic_ = std::make_unique<grpc::CallbackGenericService>();
+    grpc::EnableDefaultHealthCheckService(true);
+    grpc::ServerBuilder builder;
+    builder.RegisterCallbackGenericService(generic_.get());
+    int port = 0;
+    builder.AddListeningPort("127.0.0.1:0", grpc::SslServerCredentials(ssl), &port);
+    server_ = builder.BuildAndStart();
+    EXPECT_NE(server_, nullptr);
+    if (server_ == nullptr) return "";
+    server_->GetHealthCheckService()->SetServingStatus(kService, true);
+    return "127.0.0.1:" + std::to_string(port);
+  }
+  static std::string File(const std::string& name) { return dir_ + "/" + name; }
+
+  static std::string dir_;
+  std::unique_ptr<grpc::CallbackGenericService> generic_;
+  std::unique_ptr<grpc::Server> server_;
+};
+std::string HealthProbeTlsTest::dir_;
+
+TEST_F(HealthProbeTlsTest, TlsProbeOfATlsServerIsServingAndPlaintextIsNot) {
+  const std::string address = StartTlsServer(/*require_client_cert=*/false);
+  ASSERT_FALSE(address.empty());
+  const ProbeResult tls = RunProbe({address, "--service", kService, "--tls-ca", File("ca.pem")});
+  EXPECT_EQ(tls.exit_code, 0) << tls.output;
+  const ProbeResult plain = RunProbe({address, "--service", kService});
+  EXPECT_EQ(plain.exit_code, 2) << plain.output;
+  // A CA that did not sign the server's certificate.
+  const ProbeResult wrong_ca =
+      RunProbe({address, "--service", kService, "--tls-ca", File("client.pem")});
+  EXPECT_EQ(wrong_ca.exit_code, 2) << wrong_ca.output;
+}
+
+TEST_F(HealthProbeTlsTest, MutualTlsNeedsTheClientCertificate) {
+  const std::string address = StartTlsServer(/*require_client_cert=*/true);
+  ASSERT_FALSE(address.empty());
+  const ProbeResult without = RunProbe({address, "--service", kService, "--tls-ca", File("ca.pem")});
+  EXPECT_EQ(without.exit_code, 2) << without.output;
+  const ProbeResult with =
+      RunProbe({address, "--service", kService, "--tls-ca", File("ca.pem"), "--tls-cert",
+                File("client.pem"), "--tls-key", File("client.key")});
+  EXPECT_EQ(with.exit_code, 0) << with.output;
+}
+
+TEST_F(HealthProbeTlsTest, UnreadableTlsFilesAreBadArguments) {
+  const ProbeResult r = RunProbe({"127.0.0.1:50051", "--tls-ca", File("missing.pem")});
+  EXPECT_EQ(r.exit_code, 64) << r.output;
+  EXPECT_NE(r.output.find("--tls-ca"), std::string::npos) << r.output;
+  const ProbeResult half = RunProbe(
+      {"127.0.0.1:50051", "--tls-ca", File("ca.pem"), "--tls-cert", File("client.pem")});
+  EXPECT_EQ(half.exit_code, 64) << half.output;
 }
 
 }  // namespace

@@ -21,7 +21,8 @@ if(TARGET cosafe AND TARGET cosafe::metrics_store_grpc)
     DEPS cosafe::metrics_store_grpc cosafe::metrics_store_service cosafe::store cosafe::core
     LABELS integration TIMEOUT 300)
   target_compile_definitions(clients_cli_cli_server_integration_test PRIVATE
-    COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>")
+    COSAFE_CLI_BINARY="$<TARGET_FILE:cosafe>" COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_link_libraries(clients_cli_cli_server_integration_test PRIVATE cosafe::service_grpc)
   add_dependencies(clients_cli_cli_server_integration_test cosafe)
 endif()
 

@@ -25,6 +25,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/store/metrics_store.h"
+#include "services/common/grpc_security.h"
 #include "services/metrics_store/metrics_store_grpc.h"
 #include "services/metrics_store/metrics_store_service.h"
 #include "tests/libs/store/store_test_util.h"
@@ -336,6 +337,43 @@ TEST_F(CliServerTest, ServerExcludesDbAndADeadServerFailsQuickly) {
   EXPECT_THAT(r.err, StartsWith("cosafe: error: "));
   EXPECT_THAT(r.err, HasSubstr(dead));
   EXPECT_LT(Clock::now() - start, std::chrono::seconds(5));
+}
+
+// The query commands over TLS (issue 9): a metrics store served with a
+// certificate of deploy/security/make-grpc-certs.sh answers `--tls-ca` the
+// same as --db; without --tls-ca the call fails with exit code 1, and an
+// unreadable --tls-ca is a usage error naming the flag.
+TEST_F(CliServerTest, QueriesOverTlsNeedTheCa) {
+  const std::string certs = dir_.File("certs");
+  const std::string script = std::string(COSAFE_SOURCE_DIR) + "/deploy/security/make-grpc-certs.sh";
+  ASSERT_EQ(std::system((script + " " + certs + " >/dev/null").c_str()), 0);
+  services::GrpcSecurityOptions tls;
+  tls.tls_cert = certs + "/server.pem";
+  tls.tls_key = certs + "/server.key";
+  ASSERT_TRUE(services::SetProcessGrpcSecurity(tls).ok());
+  services::MetricsStoreGrpcOptions g;
+  g.shutdown_grace_ms = 200;
+  auto secure = services::MetricsStoreGrpcServer::Create(service_.get(), g);
+  ASSERT_TRUE(secure.ok()) << secure.status();
+  ASSERT_TRUE((*secure)->Start().ok());
+  ASSERT_TRUE(services::SetProcessGrpcSecurity({}).ok());
+  const std::string address = (*secure)->address();
+
+  const Result local = Cosafe({"show", run_a_, "--db", db_});
+  const Result remote =
+      Cosafe({"show", run_a_, "--server", address, "--tls-ca", certs + "/ca.pem"});
+  EXPECT_EQ(remote.exit_code, 0) << remote.err;
+  EXPECT_EQ(remote.out, local.out);
+
+  const Result plain = Cosafe({"show", run_a_, "--server", address});
+  EXPECT_EQ(plain.exit_code, 1) << plain.err;
+  EXPECT_THAT(plain.err, HasSubstr(address));
+
+  const Result missing =
+      Cosafe({"runs", "--server", address, "--tls-ca", certs + "/missing.pem"});
+  EXPECT_EQ(missing.exit_code, 2) << missing.err;
+  EXPECT_THAT(missing.err, HasSubstr("--tls-ca"));
+  (*secure)->Stop();
 }
 
 }  // namespace
