@@ -115,3 +115,17 @@ if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
   add_dependencies(system_cluster_fault_system_test cosafe cosafe-learner
     cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
 endif()
+
+# Load (issue 9): 8 env-sims x 64 envs feeding one learner for ~60 s.
+if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
+   AND TARGET cosafe-health AND TARGET cosafe::transport_fastdds)
+  cosafe_test(system_cluster_load_system_test
+    SOURCES cluster_load_system_test.cc
+    DEPS cosafe::store cosafe::core
+    LABELS system NETNS TIMEOUT 600)
+  target_compile_definitions(system_cluster_load_system_test PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BUILD_DIR="${PROJECT_BINARY_DIR}"
+    COSAFE_BINARY="$<TARGET_FILE:cosafe>")
+  add_dependencies(system_cluster_load_system_test cosafe cosafe-learner
+    cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
+endif()
