@@ -201,6 +201,12 @@ absl::Status EnvSimService::PublishObservation(const Eigen::MatrixXd& obs,
   return PublishWithRetry(*obs_pub_, batch, options_.publish_timeout, stop_, &retries_);
 }
 
+// Resends of one step wait resend_interval, then twice that, ... up to
+// this multiple (a pipeline slowed down by CPU starvation is not flooded
+// with duplicate observations, each of which costs a policy inference and a
+// filter decision).
+constexpr int kMaxResendBackoff = 16;
+
 absl::Status EnvSimService::RunLoop() {
   using Clock = std::chrono::steady_clock;
   const int n = env_->num_envs();
@@ -223,6 +229,7 @@ absl::Status EnvSimService::RunLoop() {
   }
   COSAFE_RETURN_IF_ERROR(PublishObservation(obs, starts));
   Clock::time_point last_progress = Clock::now();
+  auto resend_after = resend;  // doubles with each resend of one step
 
   while (!stop_.load(std::memory_order_acquire)) {
     const uint64_t step = step_.load(std::memory_order_relaxed);
@@ -230,10 +237,11 @@ absl::Status EnvSimService::RunLoop() {
     std::shared_ptr<const transport::ActionBatch> a = action_sub_->TakeShared(absl::Milliseconds(50));
     if (a == nullptr) {
       BackOffIfImmediate(before);
-      if (resend.count() > 0 && Clock::now() - last_progress >= resend) {
+      if (resend.count() > 0 && Clock::now() - last_progress >= resend_after) {
         resent_.fetch_add(1, std::memory_order_relaxed);
         COSAFE_RETURN_IF_ERROR(PublishObservation(obs, starts));
         last_progress = Clock::now();
+        resend_after = std::min(resend_after * 2, resend * kMaxResendBackoff);
       }
       continue;
     }
@@ -307,6 +315,7 @@ absl::Status EnvSimService::RunLoop() {
     }
     COSAFE_RETURN_IF_ERROR(PublishObservation(obs, starts));
     last_progress = Clock::now();
+    resend_after = resend;
   }
   return stopped();
 }

@@ -38,7 +38,10 @@
 // within resend_interval, the current ObservationBatch is published again
 // (counted in resent_observations; the late answers to the first copy are
 // then stale), so a policy server that joined late or restarted picks the
-// run up again.
+// run up again. Each further resend of the same step waits twice as long
+// (up to 16 x resend_interval): an overloaded pipeline whose steps take
+// longer than resend_interval must not be flooded with duplicates, each of
+// which costs a policy inference and a filter decision.
 // Determinism: for a seed and a sequence of actions the observations and
 // transitions are bit for bit those of a VecEnv stepped directly.
 // Threads: the worker owns the VecEnv; stats() reads atomics only.

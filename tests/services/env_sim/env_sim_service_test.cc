@@ -245,6 +245,32 @@ TEST(EnvSimService, ResendsTheObservationWhenNoActionArrives) {
   svc->Stop();
 }
 
+// Resends of one step back off: 100, 200, 400, 800 ms after the last one,
+// so 1.7 s without an answer gives 4 resends (a fixed interval would give
+// 17), and an answer resets the interval.
+TEST(EnvSimService, ResendsOfOneStepBackOffAndAnAnswerResetsThem) {
+  Fixture f(406);
+  EnvSimOptions o = Options(1, 4, 0);
+  o.resend_interval = absl::Milliseconds(100);
+  auto svc = std::move(EnvSimService::Create(f.bus.get(), o)).value();
+  ASSERT_TRUE(svc->Start().ok());
+  absl::SleepFor(absl::Milliseconds(1700));
+  const uint64_t resent = svc->stats().resent_observations;
+  EXPECT_GE(resent, 3u);
+  EXPECT_LE(resent, 5u) << "resends of one step must back off";
+  while (f.obs->Take(absl::ZeroDuration()).has_value()) {
+  }
+  ASSERT_TRUE(f.actions->Publish(MakeAction(0, Eigen::MatrixXd::Zero(1, 1))).ok());
+  std::optional<ObservationBatch> next = f.obs->Take(absl::Seconds(5));
+  ASSERT_TRUE(next.has_value());
+  EXPECT_EQ(next->step, 1u);
+  // The next step is resent after 100 ms again, not after the backed-off 1.6 s.
+  std::optional<ObservationBatch> again = f.obs->Take(absl::Milliseconds(600));
+  ASSERT_TRUE(again.has_value()) << "the back-off must reset after an answer";
+  EXPECT_EQ(again->step, 1u);
+  svc->Stop();
+}
+
 TEST(EnvSimService, StartWaitsForTheLearnersSubscriptionAndFailsClearlyWithoutIt) {
   // No subscriber of the Transition topic on this domain: Start refuses.
   transport::BusOptions bo;
