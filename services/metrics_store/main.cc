@@ -2,6 +2,9 @@
 // keeps its writer running and serves cosafe.metrics.v1.MetricsStore over
 // gRPC (with health and reflection) on --listen until SIGINT/SIGTERM.
 // --once only prepares the database and reports its schema version.
+// A read-only database (--read-only, or a write-protected file) is served
+// for reads; every write is refused with FAILED_PRECONDITION naming the
+// cause, and a warning says so at start.
 #include <csignal>
 #include <cstdio>
 
@@ -19,6 +22,8 @@ int main(int argc, char** argv) {
   grpc_options.listen = "127.0.0.1:50051";
   app.add_option("--listen", grpc_options.listen,
                  "HOST:PORT to serve gRPC on (port 0 = any; the bound port is printed)");
+  app.add_flag("--read-only", options.store.read_only,
+               "open the database without write access (reads only; writes are refused)");
   bool once = false;
   app.add_flag("--once", once, "open and migrate the database, print its schema version, exit");
   cosafe::services::GrpcSecurityOptions security;
@@ -48,6 +53,12 @@ int main(int argc, char** argv) {
   auto version = (*service)->store().SchemaVersion();
   std::printf("cosafe-metrics-store: %s (schema version %lld)\n", options.db_path.c_str(),
               version.ok() ? static_cast<long long>(*version) : -1LL);
+  if ((*service)->store().read_only()) {
+    std::fprintf(stderr,
+                 "cosafe-metrics-store: WARNING: %s is read-only (--read-only or a "
+                 "write-protected file): reads are served, every write is refused\n",
+                 options.db_path.c_str());
+  }
   std::fflush(stdout);
   if (once) return 0;
   if (absl::Status s = (*service)->Start(); !s.ok()) {

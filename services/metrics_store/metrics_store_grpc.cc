@@ -211,11 +211,24 @@ bool WriteSeries(const store::MetricSeries& series, size_t chunk,
 
 const grpc::Status kCancelled(grpc::StatusCode::CANCELLED, "metrics-store: call cancelled");
 
+// Storage faults (full disk, read-only file, busy/IO errors) are logged, so
+// that the operator sees the cause in the service's log as well as in the
+// client's error; request errors (bad fields, unknown runs) are not.
+void LogWriteFailure(const absl::Status& s) {
+  if (s.code() == absl::StatusCode::kResourceExhausted ||
+      s.code() == absl::StatusCode::kFailedPrecondition ||
+      s.code() == absl::StatusCode::kUnavailable) {
+    COSAFE_LOG_WARN("metrics-store: write refused, data kept as it was: {}", s.ToString());
+  }
+}
+
 }  // namespace
 
 class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service {
  public:
-  explicit Handlers(store::MetricsStore* store) : store_(store) {}
+  // Writes go to `store`, reads to `reads` (a second connection to the
+  // same file, or `store` itself).
+  Handlers(store::MetricsStore* store, store::MetricsStore* reads) : store_(store), reads_(reads) {}
 
   grpc::Status CreateExperiment(grpc::ServerContext*, const pb::CreateExperimentRequest* r,
                                 pb::Experiment* out) override {
@@ -244,7 +257,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
   grpc::Status ListExperiments(grpc::ServerContext*, const pb::ListExperimentsRequest*,
                                pb::ListExperimentsResponse* out) override {
-    auto list = store_->ListExperiments();
+    auto list = reads_->ListExperiments();
     if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& e : *list) ToProto(e, out->add_experiments());
     return grpc::Status::OK;
@@ -289,7 +302,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     }
     filter.limit = r->limit();
     filter.include_spec = r->include_spec();
-    auto runs = store_->ListRuns(filter);
+    auto runs = reads_->ListRuns(filter);
     if (!runs.ok()) return ToGrpcStatus(runs.status());
     for (const auto& run : *runs) ToProto(run, out->add_runs());
     return grpc::Status::OK;
@@ -304,7 +317,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status GetParams(grpc::ServerContext*, const pb::GetParamsRequest* r,
                          pb::GetParamsResponse* out) override {
     if (auto s = RequireRunId("GetParamsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
-    auto params = store_->GetParams(r->run_id());
+    auto params = reads_->GetParams(r->run_id());
     if (!params.ok()) return ToGrpcStatus(params.status());
     out->mutable_params()->insert(params->begin(), params->end());
     return grpc::Status::OK;
@@ -319,7 +332,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status GetTags(grpc::ServerContext*, const pb::GetTagsRequest* r,
                        pb::GetTagsResponse* out) override {
     if (auto s = RequireRunId("GetTagsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
-    auto tags = store_->GetTags(r->run_id());
+    auto tags = reads_->GetTags(r->run_id());
     if (!tags.ok()) return ToGrpcStatus(tags.status());
     out->mutable_tags()->insert(tags->begin(), tags->end());
     return grpc::Status::OK;
@@ -328,22 +341,31 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status LogMetrics(grpc::ServerContext* context, grpc::ServerReader<pb::MetricBatch>* reader,
                           pb::LogMetricsResponse* out) override {
     pb::MetricBatch batch;
+    // On an error the client learns from the trailers which batches are
+    // already committed (it resends or counts only the rest).
+    const auto fail = [&](grpc::Status status) {
+      context->AddTrailingMetadata(kBatchesWrittenKey, absl::StrCat(out->batches_written()));
+      return status;
+    };
     while (reader->Read(&batch)) {
       auto points = PointsOf(batch);
-      if (!points.ok()) return ToGrpcStatus(points.status());
-      if (context->IsCancelled()) return kCancelled;
-      if (auto s = store_->LogMetrics(batch.run_id(), *points); !s.ok()) return ToGrpcStatus(s);
+      if (!points.ok()) return fail(ToGrpcStatus(points.status()));
+      if (context->IsCancelled()) return fail(kCancelled);
+      if (auto s = store_->LogMetrics(batch.run_id(), *points); !s.ok()) {
+        LogWriteFailure(s);
+        return fail(ToGrpcStatus(s));
+      }
       out->set_points_written(out->points_written() + static_cast<int64_t>(points->size()));
       out->set_batches_written(out->batches_written() + 1);
     }
-    if (context->IsCancelled()) return kCancelled;
+    if (context->IsCancelled()) return fail(kCancelled);
     return grpc::Status::OK;
   }
 
   grpc::Status MetricKeys(grpc::ServerContext*, const pb::MetricKeysRequest* r,
                           pb::MetricKeysResponse* out) override {
     if (auto s = RequireRunId("MetricKeysRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
-    auto keys = store_->MetricKeys(r->run_id());
+    auto keys = reads_->MetricKeys(r->run_id());
     if (!keys.ok()) return ToGrpcStatus(keys.status());
     for (auto& k : *keys) out->add_keys(std::move(k));
     return grpc::Status::OK;
@@ -368,14 +390,14 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
                                        : std::min(r->max_points_per_chunk(), kMaxChunkPoints));
     std::vector<std::string> keys;
     if (r->key().empty()) {
-      auto all = store_->MetricKeys(r->run_id());
+      auto all = reads_->MetricKeys(r->run_id());
       if (!all.ok()) return ToGrpcStatus(all.status());
       keys = std::move(*all);
     } else {
       keys.push_back(r->key());
     }
     for (const std::string& key : keys) {
-      auto series = store_->QueryMetrics(r->run_id(), key, range);
+      auto series = reads_->QueryMetrics(r->run_id(), key, range);
       if (!series.ok()) return ToGrpcStatus(series.status());
       if (!WriteSeries(*series, chunk, writer) || context->IsCancelled()) return kCancelled;
     }
@@ -386,7 +408,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
                             pb::MetricPoint* out) override {
     if (auto s = RequireRunId("LatestMetricRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     if (r->key().empty()) return ToGrpcStatus(Invalid("LatestMetricRequest.key must not be empty"));
-    auto p = store_->LatestMetric(r->run_id(), r->key());
+    auto p = reads_->LatestMetric(r->run_id(), r->key());
     if (!p.ok()) return ToGrpcStatus(p.status());
     out->set_key(p->key);
     out->set_step(p->step);
@@ -399,7 +421,10 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
                            pb::LogEpisodesResponse* out) override {
     auto episodes = EpisodesOf(*r);
     if (!episodes.ok()) return ToGrpcStatus(episodes.status());
-    if (auto s = store_->LogEpisodes(r->run_id(), *episodes); !s.ok()) return ToGrpcStatus(s);
+    if (auto s = store_->LogEpisodes(r->run_id(), *episodes); !s.ok()) {
+      LogWriteFailure(s);
+      return ToGrpcStatus(s);
+    }
     out->set_episodes_written(static_cast<int64_t>(episodes->size()));
     return grpc::Status::OK;
   }
@@ -409,7 +434,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     if (auto s = RequireRunId("GetEpisodesRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
     auto phase = FromProto("GetEpisodesRequest.phase", r->phase());
     if (!phase.ok()) return ToGrpcStatus(phase.status());
-    auto episodes = store_->GetEpisodes(r->run_id(), *phase);
+    auto episodes = reads_->GetEpisodes(r->run_id(), *phase);
     if (!episodes.ok()) return ToGrpcStatus(episodes.status());
     for (const auto& e : *episodes) ToProto(e, out->add_episodes());
     return grpc::Status::OK;
@@ -428,7 +453,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     if (r->has_episode() && r->name().empty()) {
       return ToGrpcStatus(Invalid("GetTrajectoriesRequest.episode needs GetTrajectoriesRequest.name"));
     }
-    auto all = store_->GetTrajectories(r->run_id());
+    auto all = reads_->GetTrajectories(r->run_id());
     if (!all.ok()) return ToGrpcStatus(all.status());
     for (const store::Trajectory& t : *all) {
       if (!r->name().empty() && t.name != r->name()) continue;
@@ -492,7 +517,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
         !s.ok()) {
       return ToGrpcStatus(s);
     }
-    auto list = store_->ListArtifacts(header.run_id());
+    auto list = reads_->ListArtifacts(header.run_id());
     if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& info : *list) {
       if (info.name == header.name()) ToProto(info, out);
@@ -510,7 +535,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
     }
     const size_t slice =
         static_cast<size_t>(r->max_chunk_bytes() == 0 ? kMaxSliceBytes : r->max_chunk_bytes());
-    auto artifact = store_->GetArtifact(r->run_id(), r->name());
+    auto artifact = reads_->GetArtifact(r->run_id(), r->name());
     if (!artifact.ok()) return ToGrpcStatus(artifact.status());
     const std::string& bytes = artifact->bytes;
     size_t offset = 0;
@@ -529,7 +554,7 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
   grpc::Status ListArtifacts(grpc::ServerContext*, const pb::ListArtifactsRequest* r,
                              pb::ListArtifactsResponse* out) override {
     if (auto s = RequireRunId("ListArtifactsRequest", r->run_id()); !s.ok()) return ToGrpcStatus(s);
-    auto list = store_->ListArtifacts(r->run_id());
+    auto list = reads_->ListArtifacts(r->run_id());
     if (!list.ok()) return ToGrpcStatus(list.status());
     for (const auto& info : *list) ToProto(info, out->add_artifacts());
     return grpc::Status::OK;
@@ -537,20 +562,21 @@ class MetricsStoreGrpcServer::Handlers final : public pb::MetricsStore::Service 
 
  private:
   grpc::Status FillExperiment(const std::string& name, pb::Experiment* out) {
-    auto e = store_->GetExperiment(name);
+    auto e = reads_->GetExperiment(name);
     if (!e.ok()) return ToGrpcStatus(e.status());
     ToProto(*e, out);
     return grpc::Status::OK;
   }
 
   grpc::Status FillRun(const std::string& run_id, pb::Run* out) {
-    auto run = store_->GetRun(run_id);
+    auto run = reads_->GetRun(run_id);
     if (!run.ok()) return ToGrpcStatus(run.status());
     ToProto(*run, out);
     return grpc::Status::OK;
   }
 
   store::MetricsStore* const store_;
+  store::MetricsStore* const reads_;
 };
 
 absl::Status ParseHostPort(absl::string_view field, absl::string_view address, std::string* host,
@@ -598,12 +624,37 @@ absl::StatusOr<std::unique_ptr<MetricsStoreGrpcServer>> MetricsStoreGrpcServer::
       new MetricsStoreGrpcServer(service, std::move(options), std::move(host)));
 }
 
+namespace {
+
+// A read-only connection to the store's file, so that queries run beside
+// the writes (WAL: readers see the last commit and never wait for a
+// writer) instead of queueing behind them on the one write connection;
+// null (reads share the write connection) for an in-memory store or when
+// it cannot be opened.
+std::unique_ptr<store::MetricsStore> OpenReadConnection(store::MetricsStore& writes) {
+  const std::string& path = writes.path();
+  if (path.empty() || path == ":memory:" || path.rfind("file:", 0) == 0) return nullptr;
+  store::StoreOptions options;
+  options.read_only = true;
+  auto reads = store::MetricsStore::Open(path, options);
+  if (!reads.ok()) {
+    COSAFE_LOG_WARN("metrics-store gRPC: reads share the write connection ({})",
+                    reads.status().ToString());
+    return nullptr;
+  }
+  return std::move(*reads);
+}
+
+}  // namespace
+
 MetricsStoreGrpcServer::MetricsStoreGrpcServer(MetricsStoreService* service,
                                                MetricsStoreGrpcOptions options, std::string host)
     : service_(service),
       options_(std::move(options)),
       host_(std::move(host)),
-      handlers_(std::make_unique<Handlers>(&service_->store())) {}
+      read_store_(OpenReadConnection(service_->store())),
+      handlers_(std::make_unique<Handlers>(
+          &service_->store(), read_store_ ? read_store_.get() : &service_->store())) {}
 
 MetricsStoreGrpcServer::~MetricsStoreGrpcServer() { Stop(); }
 

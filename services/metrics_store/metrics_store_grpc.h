@@ -3,6 +3,11 @@
 // borrowed MetricsStoreService, plus the standard grpc.health.v1 health
 // service and server reflection.
 //
+// Reads (Get*, List*, MetricKeys, QueryMetrics, LatestMetric) run on a
+// second, read-only connection to the same file, so that queries do not
+// queue behind the writers (issue 9: queries stay fast under 8 streaming
+// clients); WAL gives them the last committed state.
+//
 // Every handler validates its request first (INVALID_ARGUMENT naming the
 // proto field, e.g. "MetricBatch.points[3].value must be finite, got nan")
 // so that a bad request writes nothing, then calls libs/store directly: a
@@ -16,6 +21,16 @@
 // writes once when the stream ends with the promised size (and CRC),
 // GetArtifact sends the info with the first slice. A call cancelled by the
 // client or by Stop() writes nothing further.
+//
+// Storage faults (issue 9) keep libs/store's codes and messages, which name
+// the cause and say that nothing was written: a full disk is
+// RESOURCE_EXHAUSTED ("... database or disk is full"), a read-only database
+// (opened so, or a write-protected file) FAILED_PRECONDITION ("... is
+// read-only ..."), SQLite busy/IO UNAVAILABLE. The failed transaction is
+// rolled back, everything committed before stays, the server keeps serving
+// (reads work) and logs the fault. A LogMetrics stream that fails part-way
+// sends the number of its batches already committed as trailing metadata
+// kBatchesWrittenKey, so that a retrying client resends only the rest.
 #pragma once
 
 #include <cstdint>
@@ -28,6 +43,9 @@
 #include "services/metrics_store/metrics_store_service.h"
 
 namespace cosafe::services {
+
+// Trailing metadata of a failed LogMetrics stream: its committed batches, decimal.
+inline constexpr char kBatchesWrittenKey[] = "cosafe-batches-written";
 
 struct MetricsStoreGrpcOptions {
   // HOST:PORT to bind; PORT 0 lets the OS choose (see port()). Default
@@ -77,6 +95,7 @@ class MetricsStoreGrpcServer {
   MetricsStoreService* const service_;
   const MetricsStoreGrpcOptions options_;
   const std::string host_;
+  std::unique_ptr<store::MetricsStore> read_store_;  // null: reads use the service's store
   std::unique_ptr<Handlers> handlers_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;

@@ -509,6 +509,7 @@ TEST(MetricsStoreGrpcClientTest, AMissingServerIsUnavailableQuickly) {
   ASSERT_GT(port, 0);
   GrpcMetricsClientOptions o;
   o.target = "127.0.0.1:" + std::to_string(port);
+  o.retry_budget_ms = 0;  // fail fast: no retries (metrics_store_client_retry_test covers them)
   auto client = GrpcMetricsClient::Create(o);
   ASSERT_TRUE(client.ok()) << client.status();
   auto start = Clock::now();
@@ -585,11 +586,16 @@ TEST_F(MetricsStoreGrpcTest, StopWhileAClientStreamsEndsTheCallCleanly) {
   ASSERT_TRUE(series.ok());
   EXPECT_EQ(series->size(), 30u);
 
-  // Afterwards the client fails fast instead of hanging.
+  // Afterwards a client without retries fails fast instead of hanging.
+  GrpcMetricsClientOptions fast;
+  fast.target = server_->address();
+  fast.retry_budget_ms = 0;
+  auto fast_client = GrpcMetricsClient::Create(fast);
+  ASSERT_TRUE(fast_client.ok());
   const auto after = Clock::now();
-  EXPECT_EQ(client_->LogParams(run, {{"a", "b"}}).code(), absl::StatusCode::kUnavailable);
-  ASSERT_TRUE(client_->LogMetricsAsync(run, Points("k", 100, 10)).ok());
-  EXPECT_EQ(client_->Flush().code(), absl::StatusCode::kUnavailable);
+  EXPECT_EQ((*fast_client)->LogParams(run, {{"a", "b"}}).code(), absl::StatusCode::kUnavailable);
+  ASSERT_TRUE((*fast_client)->LogMetricsAsync(run, Points("k", 100, 10)).ok());
+  EXPECT_EQ((*fast_client)->Flush().code(), absl::StatusCode::kUnavailable);
   EXPECT_LT(Clock::now() - after, std::chrono::seconds(2));
 }
 
