@@ -352,6 +352,118 @@ TEST_P(BusContractTest, InvalidSamplesAreRejectedCountedAndNeverDelivered) {
   EXPECT_EQ(callbacks.load(), 1);
 }
 
+// Issue 9, bad input over the wire: for every topic type, a subscriber of
+// run "run-1" delivers the good sample only. Samples with a non-finite
+// value or wrong sizes (a field that does not match the batch's shape) are
+// rejected and counted; a valid sample of an unknown run is filtered and
+// counted. Nothing bad reaches the application.
+template <Message T>
+void ExpectBadSamplesRefused(Bus& bus, const std::string& topic, const T& good,
+                             const std::vector<T>& bad, T other_run) {
+  SubscriberOptions only_run_1;
+  only_run_1.run_id_filter = "run-1";
+  auto sub = bus.CreateSubscriber<T>(topic, "batch", only_run_1);
+  auto pub = bus.CreatePublisher<T>(topic, "batch");
+  ASSERT_TRUE(sub.ok() && pub.ok()) << topic;
+  ASSERT_TRUE(WaitFor([&] { return (*pub)->matched_subscribers() == 1; })) << topic;
+  ASSERT_TRUE(good.Validate().ok()) << topic << ": " << good.Validate();
+  ASSERT_TRUE(other_run.Validate().ok()) << topic;
+  for (const T& b : bad) {
+    ASSERT_FALSE(b.Validate().ok()) << topic << ": a bad sample validates";
+    ASSERT_TRUE((*pub)->Publish(b).ok()) << topic;
+  }
+  ASSERT_TRUE((*pub)->Publish(other_run).ok()) << topic;
+  ASSERT_TRUE((*pub)->Publish(good).ok()) << topic;
+  std::optional<T> got = (*sub)->Take(absl::Seconds(5));
+  ASSERT_TRUE(got.has_value()) << topic << ": the good sample was not delivered";
+  EXPECT_EQ(got->run_id, "run-1") << topic;
+  EXPECT_FALSE((*sub)->Take(absl::Milliseconds(50)).has_value()) << topic;
+  const SubscriberStats st = (*sub)->stats();
+  EXPECT_EQ(st.rejected, bad.size()) << topic;
+  EXPECT_EQ(st.filtered, 1u) << topic;
+  EXPECT_EQ(st.delivered, 1u) << topic;
+}
+
+TEST_P(BusContractTest, EveryTypeRefusesBadSamplesAndOtherRuns) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  const auto other = [](auto sample) {
+    sample.run_id = "unknown-run";
+    return sample;
+  };
+  {
+    ObservationBatch good = MakeObs(1);
+    good.run_id = "run-1";
+    ObservationBatch nan = good, size = good;
+    nan.obs(0, 0) = kNaN;
+    size.episode_start.pop_back();
+    ExpectBadSamplesRefused(*bus_, "bad_obs", good, {nan, size}, other(good));
+  }
+  {
+    NominalActionBatch good;
+    good.run_id = "run-1";
+    good.action = Eigen::MatrixXd::Zero(2, 4);
+    NominalActionBatch empty = good, no_rows = good;
+    empty.action.resize(2, 0);
+    no_rows.action.resize(0, 4);
+    ExpectBadSamplesRefused(*bus_, "bad_nominal", good, {empty, no_rows}, other(good));
+  }
+  {
+    ActionBatch good;
+    good.run_id = "run-1";
+    good.action = Eigen::MatrixXd::Zero(2, 4);
+    good.intervened = {0, 1, 0, 0};
+    ActionBatch nan = good, size = good;
+    nan.action(1, 2) = kNaN;
+    size.intervened.push_back(0);
+    ExpectBadSamplesRefused(*bus_, "bad_action", good, {nan, size}, other(good));
+  }
+  {
+    TransitionBatch good;
+    good.run_id = "run-1";
+    good.Resize(3, 2, 1);
+    good.obs.setZero();
+    good.action.setZero();
+    good.reward.setZero();
+    good.next_obs.setZero();
+    good.cost.setZero();
+    good.signed_distance.setConstant(1.0);
+    TransitionBatch nan = good, size = good;
+    nan.reward[1] = std::numeric_limits<double>::infinity();
+    size.next_obs.resize(2, 2);
+    size.next_obs.setZero();
+    ExpectBadSamplesRefused(*bus_, "bad_transition", good, {nan, size}, other(good));
+  }
+  {
+    PolicyUpdate good = MakePolicy(1, 64);
+    good.run_id = "run-1";
+    PolicyUpdate empty = good, version = good;
+    empty.checkpoint.clear();
+    version.version = 0;
+    ExpectBadSamplesRefused(*bus_, "bad_policy", good, {empty, version}, other(good));
+  }
+  {
+    LimbState good;
+    good.run_id = "run-1";
+    good.device_id = "limb0";
+    LimbState nan = good, duty = good;
+    nan.theta_x = kNaN;
+    duty.coil_duty[2] = 1.5;
+    ExpectBadSamplesRefused(*bus_, "bad_limb_state", good, {nan, duty}, other(good));
+  }
+  {
+    LimbCommand good;
+    good.run_id = "run-1";
+    good.device_id = "limb0";
+    good.discrete_action = 2;
+    good.timeout_ms = 200;
+    LimbCommand nan = good, timeout = good;
+    nan.discrete_action = LimbCommand::kNoDiscreteAction;
+    nan.coil_duty[0] = kNaN;
+    timeout.timeout_ms = 0;
+    ExpectBadSamplesRefused(*bus_, "bad_limb_command", good, {nan, timeout}, other(good));
+  }
+}
+
 TEST_P(BusContractTest, EverySubscriberGetsEverySample) {
   constexpr uint64_t kN = 1000;
   const QosProfile qos = ReliableQueue(32, absl::Seconds(10));

@@ -367,9 +367,11 @@ TEST(CycloneDdsBackend, EveryTypeCrossesTheWireUnchanged) {
   tr.obs = Pattern(4, 3, 20);
   tr.action = Pattern(2, 3, 30);
   tr.next_obs = Pattern(4, 3, 40);
-  tr.reward = Eigen::Vector3d(1.5, -2.0, 0.125);
-  tr.cost = Eigen::Vector3d(0.0, 1.0, 0.5);
-  tr.signed_distance = Eigen::Vector3d(0.3, -0.1, 2.0);
+  // Comma initialisers, not Vector3d temporaries (GCC 12 -Warray-bounds
+  // false positive on their AVX-512 copy with -march=native).
+  tr.reward << 1.5, -2.0, 0.125;
+  tr.cost << 0.0, 1.0, 0.5;
+  tr.signed_distance << 0.3, -0.1, 2.0;
   tr.terminated = {0, 1, 0};
   tr.truncated = {1, 0, 0};
   tr.unsafe = {0, 1, 1};
