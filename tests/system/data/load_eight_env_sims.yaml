@@ -13,7 +13,7 @@ environment:
 num_envs: 512
 algorithm:
   kind: sac
-  sac: {learning_starts: 10000000, buffer_size: 10000000, batch_size: 64, gradient_steps: 1, net_arch: [16, 16]}
+  sac: {learning_starts: 10000000, buffer_size: 1000000, batch_size: 64, gradient_steps: 1, net_arch: [16, 16]}
 safety:
   mode: none
 budget:
