@@ -72,6 +72,8 @@ struct BusOptions {
   int domain_id = 0;                      // >= 0; default 0
   std::string participant_name = "cosafe";  // for logs and DDS discovery
   std::string profile_path;               // DDS profile file (empty = built-in loopback); inproc ignores it
+  std::string security_dir;  // DDS Security: directory made by deploy/security/make-dds-security.sh ("" = off); inproc ignores it
+  std::string security_role;
 };
 
 struct PublisherStats {

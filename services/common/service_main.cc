@@ -16,6 +16,7 @@
 
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
+#include "libs/transport/dds_security.h"
 
 namespace cosafe::services {
 namespace {
@@ -35,6 +36,14 @@ void AddCommonFlags(CLI::App* app, CommonFlags* flags, bool one_run_flags) {
   app->add_option("--dds-profile", flags->dds_profile,
                   "DDS profile file (deploy/dds/*.xml); default: the built-in loopback-only "
                   "profile. A profile that does not load or apply refuses to start.");
+  auto* security = app->add_option(
+      "--dds-security", flags->dds_security,
+      "DDS Security: directory made by deploy/security/make-dds-security.sh (authentication, "
+      "access control, encryption); default: off. Missing credentials refuse to start.");
+  app->add_option("--dds-security-role", flags->dds_security_role,
+                  "role whose certificate and permissions to use (default: the binary's name "
+                  "without 'cosafe-', e.g. safety-filter)")
+      ->needs(security);
   app->add_option("--domain", flags->domain, "DDS domain id (inproc: domain of the process)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
@@ -71,6 +80,17 @@ absl::StatusOr<std::unique_ptr<transport::Bus>> PrepareServiceProcess(absl::stri
   bus_options.profile_path = flags.dds_profile;
   bus_options.domain_id = flags.domain;
   bus_options.participant_name = std::string(binary);
+  if (!flags.dds_security.empty()) {
+    if (flags.transport == "inproc") {
+      return absl::InvalidArgumentError(
+          "--dds-security applies to a DDS transport (--transport fastdds or cyclonedds), not "
+          "inproc");
+    }
+    bus_options.security_dir = flags.dds_security;
+    bus_options.security_role = flags.dds_security_role.empty()
+                                    ? transport::DefaultSecurityRole(binary)
+                                    : flags.dds_security_role;
+  }
   return transport::CreateBus(flags.transport, bus_options);
 }
 

@@ -41,10 +41,13 @@ struct CommonFlags {
   std::string run_id;                // --run-id: the run the service serves (required without --listen)
   std::string listen;                // --listen HOST:PORT: host mode (gRPC control plane, runs configured remotely); "" = one run
   std::string log_level = "info";    // --log-level: trace..off; default info
+  std::string dds_security;          // --dds-security DIR: DDS Security credentials (deploy/security/make-dds-security.sh); "" = off
+  std::string dds_security_role;     // --dds-security-role ROLE: default the binary's role (cosafe-safety-filter -> safety-filter)
 };
 
-// Adds --transport, --dds-profile, --domain, --run-id, --listen and
-// --log-level to `app` (--run-id and --listen exclude each other).
+// Adds --transport, --dds-profile, --dds-security, --dds-security-role,
+// --domain, --run-id, --listen and --log-level to `app` (--run-id and
+// --listen exclude each other; --dds-security-role needs --dds-security).
 // With one_run_flags = false only the transport and log flags are added
 // (the learner, which has its own --listen and no --run-id).
 void AddCommonFlags(CLI::App* app, CommonFlags* flags, bool one_run_flags = true);
@@ -61,8 +64,11 @@ using ServiceBuilder = std::function<absl::StatusOr<ServiceLaunch>(transport::Bu
 
 // Blocks SIGINT/SIGTERM, applies the log level, registers the DDS backends
 // that were built and creates the bus (transport::CreateBus with
-// flags.domain and `binary` as participant name). `signals` receives the
-// blocked set.
+// flags.domain and `binary` as participant name; with --dds-security the
+// participant runs DDS Security as flags.dds_security_role, default
+// transport::DefaultSecurityRole(binary), and refuses to start without
+// every credential; --dds-security with --transport inproc is refused).
+// `signals` receives the blocked set.
 absl::StatusOr<std::unique_ptr<transport::Bus>> PrepareServiceProcess(absl::string_view binary,
                                                                      const CommonFlags& flags,
                                                                      sigset_t* signals);

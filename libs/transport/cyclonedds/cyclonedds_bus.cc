@@ -7,7 +7,9 @@
 #include <deque>
 #include <exception>
 #include <map>
+#include <cstdio>
 #include <mutex>
+#include <optional>
 #include <shared_mutex>
 #include <string>
 #include <thread>
@@ -20,6 +22,8 @@
 #include "libs/core/logging.h"
 #include "libs/core/status.h"
 #include "libs/transport/cyclonedds/cyclonedds_domain.h"
+#include "libs/transport/cyclonedds/cyclonedds_security.h"
+#include "libs/transport/dds_security.h"
 #include "libs/transport/cyclonedds/cyclonedds_wire.h"
 
 namespace cosafe::transport {
@@ -70,6 +74,8 @@ absl::Status DdsError(dds_return_t rc, absl::string_view what) {
       return absl::FailedPreconditionError(message);
     case DDS_RETCODE_TIMEOUT:
       return absl::DeadlineExceededError(message);
+    case DDS_RETCODE_NOT_ALLOWED_BY_SECURITY:
+      return absl::PermissionDeniedError(message);
     default:
       return absl::InternalError(message);
   }
@@ -748,7 +754,7 @@ class CycloneBus final : public Bus {
         dds_create_writer(participant_.get(), topic, qos.get(), listener.get());
     if (writer < 0) {
       return DdsError(writer, absl::StrCat("creating a writer on topic '", spec.name, "' with ",
-                                           QosToString(spec.qos)));
+                                           QosToString(spec.qos), SecurityContext(writer)));
     }
     state->Attach(writer);
     Prune(pubs_);
@@ -771,7 +777,8 @@ class CycloneBus final : public Bus {
         dds_create_reader(participant_.get(), topic, qos.get(), listener.get());
     if (reader < 0) {
       return DdsError(reader, absl::StrCat("creating a reader on topic '", spec.topic.name,
-                                           "' with ", QosToString(spec.topic.qos)));
+                                           "' with ", QosToString(spec.topic.qos),
+                                           SecurityContext(reader)));
     }
     state->Attach(reader);
     // Transient-local history may have arrived before the handle was ours.
@@ -786,6 +793,13 @@ class CycloneBus final : public Bus {
   template <typename T>
   static void Prune(std::vector<std::weak_ptr<T>>& v) {
     v.erase(std::remove_if(v.begin(), v.end(), [](const auto& w) { return w.expired(); }), v.end());
+  }
+
+  // For an endpoint refused by the access-control plugin: whose permissions.
+  std::string SecurityContext(dds_return_t rc) const {
+    if (rc != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) return "";
+    return absl::StrCat(" (DDS Security role '", options_.security_role, "', permissions in '",
+                        options_.security_dir, "': the Access-Permissions plugin has no grant)");
   }
 
   absl::StatusOr<dds_entity_t> TopicLocked(const std::string& name, MessageType type) {
@@ -813,21 +827,60 @@ class CycloneBus final : public Bus {
   std::vector<std::weak_ptr<SubscriberState>> subs_;  // guarded by mu_
 };
 
+// Cyclone's log lines while a secured participant is created (the plugins
+// say there why they refuse the credentials); still printed on stderr.
+struct SecurityLogCapture {
+  static constexpr size_t kMaxText = 2000;
+  std::mutex mu;
+  std::string text;  // guarded by mu
+
+  static void Sink(void* arg, const dds_log_data_t* data) {
+    std::string line(data->message, data->size);
+    while (!line.empty() && (line.back() == '\n' || line.back() == ' ')) line.pop_back();
+    std::fprintf(stderr, "cyclonedds: %s\n", line.c_str());
+    auto* self = static_cast<SecurityLogCapture*>(arg);
+    std::lock_guard<std::mutex> lock(self->mu);
+    if (line.empty() || self->text.size() >= kMaxText) return;
+    if (!self->text.empty()) self->text += "; ";
+    self->text += line;
+  }
+};
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<Bus>> CreateCycloneDdsBus(const BusOptions& options) {
   COSAFE_ASSIGN_OR_RETURN(DomainConfig config, cyclonedds::ResolveDomainConfig(options));
+  COSAFE_ASSIGN_OR_RETURN(std::optional<DdsSecurityFiles> security, ResolveDdsSecurity(options));
+  if (security.has_value()) {
+    COSAFE_RETURN_IF_ERROR(cyclonedds::CheckNoConfigSecurity(config.xml, config.source));
+  }
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<DomainLease> domain,
                           DomainLease::Acquire(options.domain_id, config));
   QosPtr qos(dds_create_qos());
   if (!options.participant_name.empty()) {
     dds_qset_entity_name(qos.get(), options.participant_name.c_str());
   }
+  if (security.has_value()) {
+    COSAFE_RETURN_IF_ERROR(cyclonedds::AddSecurityProperties(*security, qos.get()));
+  }
+  SecurityLogCapture capture;
+  if (security.has_value()) dds_set_log_sink(&SecurityLogCapture::Sink, &capture);
   const dds_entity_t participant =
       dds_create_participant(static_cast<dds_domainid_t>(options.domain_id), qos.get(), nullptr);
+  if (security.has_value()) dds_set_log_sink(nullptr, nullptr);
   if (participant < 0) {
+    const std::string why =
+        security.has_value()
+            ? absl::StrCat(" with DDS Security role '", options.security_role, "' of '",
+                           options.security_dir, "'",
+                           capture.text.empty() ? "" : absl::StrCat(": ", capture.text))
+            : std::string();
     return DdsError(participant, absl::StrCat("creating a participant on domain ",
-                                              options.domain_id, " (", config.source, ")"));
+                                              options.domain_id, " (", config.source, ")", why));
+  }
+  if (security.has_value()) {
+    COSAFE_LOG_DEBUG("transport(cyclonedds): participant '{}' on domain {} with DDS Security as '{}'",
+                     options.participant_name, options.domain_id, options.security_role);
   }
   return std::unique_ptr<Bus>(
       std::make_unique<CycloneBus>(options, std::move(domain), Entity(participant)));

@@ -11,6 +11,14 @@
 // the file (cyclonedds_domain.h). Buses on one domain id in one process
 // share one Cyclone domain instance.
 //
+// DDS Security (BusOptions::security_dir / security_role,
+// cyclonedds_security.h): the participant authenticates, is access
+// controlled and encrypts with the role's credentials, or is not created
+// (the error quotes Cyclone's log); an endpoint its permissions do not
+// grant is PermissionDenied. Cyclone 0.10 allows ONE security identity per
+// domain id and process (cyclonedds_domain.h): a bus with another role, or
+// none, on that domain id is refused.
+//
 // QoS (qos.h) maps onto DDS QoS:
 // - reliability / durability as named; reliable max_blocking_time is the
 //   writer's DDS max_blocking_time;

@@ -131,6 +131,7 @@ struct DomainEntry {
   dds_entity_t handle = 0;
   std::string xml;
   std::string source;
+  std::string security;
   int refs = 0;
   std::map<std::string, MessageType> topics;
 };
@@ -196,11 +197,20 @@ absl::StatusOr<DomainConfig> ResolveDomainConfig(const BusOptions& options) {
         absl::StrCat("BusOptions.domain_id must be in [0, ", kMaxDomainId,
                      "] for cyclonedds (RTPS port mapping), got ", options.domain_id));
   }
-  if (options.profile_path.empty()) return DomainConfig{LoopbackConfigXml(), "built-in loopback"};
+  std::string security;
+  if (!options.security_dir.empty()) {
+    std::error_code ec;
+    std::filesystem::path dir = std::filesystem::weakly_canonical(options.security_dir, ec);
+    if (ec) dir = options.security_dir;
+    security = absl::StrCat("role '", options.security_role, "' of '", dir.string(), "'");
+  }
+  if (options.profile_path.empty()) {
+    return DomainConfig{LoopbackConfigXml(), "built-in loopback", std::move(security)};
+  }
   auto text = ReadProfile(options.profile_path);
   if (!text.ok()) return text.status();
   COSAFE_RETURN_IF_ERROR(CheckProfileText(*text, options.domain_id, options.profile_path));
-  return DomainConfig{*std::move(text), options.profile_path};
+  return DomainConfig{*std::move(text), options.profile_path, std::move(security)};
 }
 
 absl::StatusOr<std::unique_ptr<DomainLease>> DomainLease::Acquire(int domain_id,
@@ -213,6 +223,17 @@ absl::StatusOr<std::unique_ptr<DomainLease>> DomainLease::Acquire(int domain_id,
       return absl::FailedPreconditionError(absl::StrCat(
           "cyclonedds domain ", domain_id, " already runs in this process with the configuration '",
           it->second.source, "'; a bus with '", config.source, "' cannot join it"));
+    }
+    if (it->second.security != config.security) {
+      auto describe = [](const std::string& s) {
+        return s.empty() ? std::string("without DDS Security") : absl::StrCat("with DDS Security as ", s);
+      };
+      return absl::FailedPreconditionError(absl::StrCat(
+          "cyclonedds domain ", domain_id, " already runs in this process ",
+          describe(it->second.security), "; a bus ", describe(config.security),
+          " cannot join it: Cyclone DDS 0.10 keeps one local permission set per domain "
+          "(its access-control plugin would give this bus the other one's rights), so use "
+          "another process or domain id"));
     }
     ++it->second.refs;
     return std::unique_ptr<DomainLease>(new DomainLease(domain_id));
@@ -239,6 +260,7 @@ absl::StatusOr<std::unique_ptr<DomainLease>> DomainLease::Acquire(int domain_id,
   entry.handle = handle;
   entry.xml = config.xml;
   entry.source = config.source;
+  entry.security = config.security;
   entry.refs = 1;
   COSAFE_LOG_DEBUG("transport(cyclonedds): domain {} created from {}", domain_id, config.source);
   return std::unique_ptr<DomainLease>(new DomainLease(domain_id));

@@ -44,6 +44,15 @@ std::string LoopbackConfigXml();
 struct DomainConfig {
   std::string xml;     // handed to dds_create_domain
   std::string source;  // "built-in loopback" or the profile path (for messages)
+  // DDS Security identity of the participants: "" (none) or "role 'R' of
+  // 'DIR'" (BusOptions.security_role / security_dir). Cyclone DDS 0.10's
+  // access-control plugin keeps ONE local permission set per domain
+  // instance (ACCESS_CONTROL_USE_ONE_PERMISSION in access_control.c): a
+  // second local participant with other credentials would silently get the
+  // first one's rights, and an unsecured participant cannot join a secured
+  // domain instance. So every bus of one domain id in one process must have
+  // the same identity; Acquire refuses another (FailedPrecondition).
+  std::string security;
 };
 
 // The configuration for `options` (see the file comment). InvalidArgument
@@ -62,7 +71,8 @@ class DomainLease {
  public:
   // Creates the domain with `config` or joins the one this process already
   // created with the same configuration (FailedPrecondition for another
-  // configuration, or a domain created outside this registry).
+  // configuration or DDS Security identity, or a domain created outside
+  // this registry).
   static absl::StatusOr<std::unique_ptr<DomainLease>> Acquire(int domain_id,
                                                               const DomainConfig& config);
   ~DomainLease();

@@ -67,17 +67,27 @@ class Participant {
     dds::DomainParticipantFactory* factory = dds::DomainParticipantFactory::get_instance();
     p->participant_ = factory->create_participant(options.domain_id, qos);
     if (p->participant_ == nullptr) {
+      const std::string security =
+          options.security_dir.empty()
+              ? std::string()
+              : absl::StrCat("; DDS Security with role '", options.security_role, "' of '",
+                             options.security_dir,
+                             "': a plugin refused the credentials (certificate chain, "
+                             "signature, or a subject / domain the permissions do not grant)");
       return absl::UnavailableError(absl::StrCat(
           "transport(fastdds): could not create participant '", options.participant_name,
-          "' on domain ", options.domain_id, " (see the Fast DDS log)"));
+          "' on domain ", options.domain_id, security, " (see the Fast DDS log)"));
     }
     p->publisher_ = p->participant_->create_publisher(dds::PublisherQos());
     p->subscriber_ = p->participant_->create_subscriber(dds::SubscriberQos());
     if (p->publisher_ == nullptr || p->subscriber_ == nullptr) {
       return absl::UnavailableError("transport(fastdds): could not create a Publisher/Subscriber");
     }
-    COSAFE_LOG_DEBUG("transport(fastdds): participant '{}' on domain {} (UDPv4 127.0.0.1 only)",
-                     options.participant_name, options.domain_id);
+    COSAFE_LOG_DEBUG("transport(fastdds): participant '{}' on domain {} (UDPv4 127.0.0.1 only{})",
+                     options.participant_name, options.domain_id,
+                     options.security_dir.empty()
+                         ? std::string()
+                         : absl::StrCat(", DDS Security as '", options.security_role, "'"));
     return p;
   }
 
@@ -93,6 +103,7 @@ class Participant {
                                                        dds::StatusMask::offered_incompatible_qos());
     if (w == nullptr) {
       ReleaseTopicLocked(spec.name);
+      if (!options_.security_dir.empty()) return Refused("publish", spec.name);
       return absl::InternalError(
           absl::StrCat("transport(fastdds): create_datawriter failed on topic '", spec.name,
                        "' with QoS ", QosToString(spec.qos)));
@@ -110,6 +121,7 @@ class Participant {
     dds::DataReader* r = subscriber_->create_datareader(topic, ReaderQos(spec.qos), listener, mask);
     if (r == nullptr) {
       ReleaseTopicLocked(spec.name);
+      if (!options_.security_dir.empty()) return Refused("subscribe to", spec.name);
       return absl::InternalError(
           absl::StrCat("transport(fastdds): create_datareader failed on topic '", spec.name,
                        "' with QoS ", QosToString(spec.qos)));
@@ -170,6 +182,15 @@ class Participant {
   };
 
   explicit Participant(BusOptions options) : options_(std::move(options)) {}
+
+  // A secured participant's DataWriter / DataReader creation fails when the
+  // access-control plugin finds no grant (Fast DDS says why in its log only).
+  absl::Status Refused(absl::string_view action, const std::string& topic) const {
+    return absl::PermissionDeniedError(absl::StrCat(
+        "transport(fastdds): DDS Security role '", options_.security_role, "' (permissions in '",
+        options_.security_dir, "') may not ", action, " topic '", topic,
+        "' (the endpoint was refused; the Fast DDS log names the missing grant)"));
+  }
 
   template <typename T>
   absl::StatusOr<dds::Topic*> AcquireTopicLocked(const std::string& name) {

@@ -41,6 +41,11 @@
 // - Shared memory is never enabled (no /dev/shm/fastrtps_* segments).
 // - Fast DDS keeps XML profiles process-wide: a process should use one
 //   profile file (loaded once, then reused by every bus naming it).
+// - DDS Security (BusOptions::security_dir / security_role,
+//   fastdds_security.h): the participant authenticates, is access
+//   controlled and encrypts with the role's credentials, or is not created;
+//   an endpoint its permissions do not grant is PermissionDenied. Several
+//   buses of one process may run different roles.
 #pragma once
 
 #include <memory>
@@ -56,7 +61,9 @@ namespace cosafe::transport {
 absl::Status RegisterFastDdsBackend();
 
 // The factory registered as "fastdds". InvalidArgument for bad options or a
-// profile file that does not load (the message names the file);
+// profile file that does not load (the message names the file); NotFound /
+// PermissionDenied / InvalidArgument naming a missing or bad DDS Security
+// credential;
 // FailedPrecondition when the participant QoS is not loopback-only;
 // Unavailable when Fast DDS cannot create the participant.
 absl::StatusOr<std::unique_ptr<Bus>> CreateFastDdsBus(const BusOptions& options);

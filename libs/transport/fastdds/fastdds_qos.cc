@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
@@ -16,6 +17,9 @@
 #include "fastdds/rtps/transport/UDPv4TransportDescriptor.h"
 #include "fastrtps/utils/IPLocator.h"
 #include "libs/core/logging.h"
+#include "libs/transport/dds_security.h"
+#include "libs/transport/fastdds/fastdds_security.h"
+#include "libs/transport/netns_guard.h"
 
 namespace cosafe::transport::fastdds_backend {
 namespace {
@@ -43,11 +47,9 @@ Duration_t ToDuration(absl::Duration d) {
                     static_cast<uint32_t>(ns % 1'000'000'000));
 }
 
-bool IsLoopbackAddress(const std::string& text) {
-  in_addr a{};
-  if (inet_pton(AF_INET, text.c_str(), &a) != 1) return false;
-  return (ntohl(a.s_addr) >> 24) == 127;
-}
+// 127.0.0.0/8, or a veth subnet of an isolated network namespace (the
+// partition tests' own namespaces; libs/transport/netns_guard.h).
+bool IsLoopbackAddress(const std::string& text) { return IsLoopbackOrIsolatedVethAddress(text); }
 
 std::string Describe(const rtps::Locator_t& l) {
   if (l.kind == LOCATOR_KIND_UDPv4) {
@@ -68,9 +70,10 @@ absl::Status CheckLocators(const rtps::LocatorList_t& list, absl::string_view wh
   for (const rtps::Locator_t& l : list) {
     if (l.kind != LOCATOR_KIND_UDPv4 || rtps::IPLocator::isMulticast(l) ||
         !IsLoopbackAddress(rtps::IPLocator::toIPv4string(l))) {
-      return absl::FailedPreconditionError(absl::StrCat("Fast DDS participant QoS from ", origin,
-                                                        ": ", what, " holds ", Describe(l),
-                                                        "; only UDPv4 127.0.0.0/8 is allowed"));
+      return absl::FailedPreconditionError(absl::StrCat(
+          "Fast DDS participant QoS from ", origin, ": ", what, " holds ", Describe(l),
+          "; only UDPv4 127.0.0.0/8 is allowed (or, in an isolated network namespace, a veth "
+          "subnet)"));
     }
   }
   return absl::OkStatus();
@@ -184,7 +187,8 @@ absl::Status CheckLoopbackOnly(const dds::DomainParticipantQos& qos, absl::strin
       if (!IsLoopbackAddress(itf)) {
         return absl::FailedPreconditionError(
             absl::StrCat(prefix, "UDPv4 interfaceWhiteList holds '", itf,
-                         "', a non-loopback interface; only 127.0.0.0/8 is allowed"));
+                         "', a non-loopback interface; only 127.0.0.0/8 is allowed (or, "
+                         "in an isolated network namespace, a veth subnet)"));
       }
     }
   }
@@ -242,6 +246,10 @@ absl::StatusOr<dds::DomainParticipantQos> EffectiveParticipantQos(const BusOptio
     origin = absl::StrCat("profile file '", options.profile_path, "'");
   }
   COSAFE_RETURN_IF_ERROR(CheckLoopbackOnly(qos, origin));
+  COSAFE_ASSIGN_OR_RETURN(std::optional<DdsSecurityFiles> security, ResolveDdsSecurity(options));
+  if (security.has_value()) {
+    COSAFE_RETURN_IF_ERROR(AddSecurityProperties(*security, origin, &qos));
+  }
   return qos;
 }
 

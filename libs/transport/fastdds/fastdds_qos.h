@@ -115,7 +115,10 @@ absl::Status CheckLoopbackOnly(const eprosima::fastdds::dds::DomainParticipantQo
 absl::Status CheckEnvironment();
 
 // The participant QoS a bus with `options` gets: built-in or from the
-// profile file, named options.participant_name, always checked.
+// profile file, named options.participant_name, always checked; with
+// options.security_dir set, plus the DDS Security properties of
+// options.security_role (fastdds_security.h; an error naming the file when
+// a credential is missing or unreadable).
 absl::StatusOr<eprosima::fastdds::dds::DomainParticipantQos> EffectiveParticipantQos(
     const BusOptions& options);
 

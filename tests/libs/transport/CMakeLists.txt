@@ -1,5 +1,5 @@
 cosafe_test_dir(DEPS cosafe::transport cosafe::core)
-foreach(vendor fastdds cyclonedds interop)
+foreach(vendor fastdds cyclonedds interop security)
   if(COSAFE_WITH_DDS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${vendor}/CMakeLists.txt)
     add_subdirectory(${vendor})
   endif()
