@@ -129,3 +129,15 @@ if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
   add_dependencies(system_cluster_load_system_test cosafe cosafe-learner
     cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
 endif()
+
+# A network partition between two namespaces joined by a veth pair
+# (issue 9): Python, like the launcher test; runs under netns-run.
+if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
+   AND TARGET cosafe-health AND TARGET cosafe::transport_fastdds)
+  add_test(NAME system_partition_fault_system_test
+    COMMAND ${COSAFE_NETNS_RUN} /usr/bin/python3
+            ${CMAKE_CURRENT_SOURCE_DIR}/partition_fault_system_test.py)
+  set_tests_properties(system_partition_fault_system_test PROPERTIES
+    LABELS system TIMEOUT 600
+    ENVIRONMENT "COSAFE_SOURCE_DIR=${PROJECT_SOURCE_DIR};COSAFE_BUILD_DIR=${PROJECT_BINARY_DIR}")
+endif()
