@@ -48,6 +48,21 @@ if(TARGET cosafe_transport_cyclonedds AND TARGET cosafe::limb_gateway_service
   add_dependencies(${name} cosafe_dds_security_peer_cyclonedds)
 endif()
 
+# A network partition between the limb gateway and its command source
+# (issue 9): a veth pair into a second namespace, Fast DDS over it.
+if(TARGET cosafe_transport_fastdds AND TARGET cosafe::limb_gateway_service
+   AND TARGET cosafe::limb_emulator)
+  set(name libs_transport_security_limb_partition_fault_test)
+  cosafe_test(${name} SOURCES limb_partition_fault_test.cc
+    DEPS cosafe::limb_gateway_service cosafe::limb_emulator cosafe::safety cosafe::sim
+         cosafe::transport_fastdds cosafe::transport cosafe::core
+    LABELS integration NETNS TIMEOUT 300)
+  target_compile_definitions(${name} PRIVATE
+    COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    COSAFE_SECURITY_PEER="$<TARGET_FILE:cosafe_dds_security_peer_fastdds>")
+  add_dependencies(${name} cosafe_dds_security_peer_fastdds)
+endif()
+
 # The service binaries' --dds-security flags.
 if(TARGET cosafe-safety-filter AND TARGET cosafe-limb-gateway)
   set(name libs_transport_security_service_flags_security_test)

@@ -15,6 +15,8 @@
 //   RUN_ID DEVICE_ID  (pub-limb) the commands' keys instead of SOURCE /
 //         "limb0": commands a limb gateway with these options applies
 //         (move 2, 200 ms timeout, issued now on CLOCK_MONOTONIC).
+// COSAFE_PEER_DDS_PROFILE=FILE: use that DDS profile (default the built-in
+// loopback one).
 // Prints "created", "matched N", "published N", "received SOURCE N" (one
 // line per source), "policy VERSION STEPS CHECKPOINT..." for each policy
 // update, and "error MESSAGE" (exit 2) when a step fails.
@@ -110,6 +112,11 @@ int main(int argc, char** argv) {
   BusOptions o;
   o.domain_id = std::atoi(argv[2]);
   o.participant_name = absl::StrCat("peer-", argv[4]);
+  // A DDS profile file instead of the built-in loopback one (the partition
+  // test's veth profiles).
+  if (const char* profile = std::getenv("COSAFE_PEER_DDS_PROFILE"); profile != nullptr) {
+    o.profile_path = profile;
+  }
   if (std::string(argv[3]) != "-") {
     o.security_dir = argv[3];
     o.security_role = argv[4];

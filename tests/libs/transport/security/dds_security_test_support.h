@@ -100,10 +100,12 @@ inline bool WaitFor(const std::function<bool()>& pred, absl::Duration timeout) {
 class Peer {
  public:
   // RUN_ID / DEVICE_ID: see dds_security_peer.cc (commands for a gateway).
+  // `launcher` (optional) is put before the command, e.g. environment
+  // settings and `nsenter --net=...` to run it in another namespace.
   Peer(const std::string& mode, int domain, const std::string& dir, const std::string& role,
        const std::string& source, int count, double seconds, const std::string& run_id = "",
-       const std::string& device_id = "") {
-    std::string cmd = absl::StrCat("'", COSAFE_SECURITY_PEER, "' ", mode, " ", domain, " '",
+       const std::string& device_id = "", const std::string& launcher = "") {
+    std::string cmd = absl::StrCat(launcher, "'", COSAFE_SECURITY_PEER, "' ", mode, " ", domain, " '",
                                    dir.empty() ? "-" : dir, "' ", role, " ", source, " ", count,
                                    " ", seconds);
     if (!run_id.empty()) absl::StrAppend(&cmd, " ", run_id, " ", device_id);
