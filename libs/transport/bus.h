@@ -140,6 +140,9 @@ class ErasedSubscriber {
   // Every queued sample, up to max_samples, without waiting.
   virtual std::vector<std::shared_ptr<void>> TakeAll(size_t max_samples) = 0;
   virtual SubscriberStats stats() const = 0;
+  // Publishers currently matched (compatible QoS). DDS counts a publisher
+  // of a process that died as matched until its lease expires.
+  virtual int matched_publishers() const = 0;
 };
 
 // InvalidArgument unless `name` is a valid topic name.
@@ -199,6 +202,7 @@ class Subscriber {
   }
 
   SubscriberStats stats() const { return impl_->stats(); }
+  int matched_publishers() const { return impl_->matched_publishers(); }
   const std::string& topic() const { return topic_; }
 
  private:

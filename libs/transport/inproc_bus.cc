@@ -138,6 +138,7 @@ class SubscriberState {
 
   const QosProfile& qos() const { return spec_.topic.qos; }
   bool keep_last() const { return KeepLast(qos()); }
+  int matched_publishers() const;  // defined after PublisherState
 
   // Hands one sample to this subscriber (publisher side). OK also when the
   // sample was rejected, filtered or dropped; DeadlineExceeded when a
@@ -511,6 +512,13 @@ class InprocPublisher final : public ErasedPublisher {
   std::shared_ptr<PublisherState> state_;
 };
 
+int SubscriberState::matched_publishers() const {
+  std::lock_guard<std::mutex> lock(topic_->mu);
+  int n = 0;
+  for (const PublisherState* p : topic_->publishers) n += QosCompatible(p->qos(), qos()) ? 1 : 0;
+  return n;
+}
+
 class InprocSubscriber final : public ErasedSubscriber {
  public:
   explicit InprocSubscriber(std::shared_ptr<SubscriberState> state) : state_(std::move(state)) {}
@@ -523,6 +531,7 @@ class InprocSubscriber final : public ErasedSubscriber {
     return state_->TakeAll(max_samples);
   }
   SubscriberStats stats() const override { return state_->stats(); }
+  int matched_publishers() const override { return state_->matched_publishers(); }
 
  private:
   std::shared_ptr<SubscriberState> state_;

@@ -248,6 +248,11 @@ absl::Status RemoteClusterControl::StartEnvSim(const EnvSimRunConfig& config) {
   COSAFE_RETURN_IF_ERROR(FromGrpcStatus(
       stub->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), configure, &configured),
       absl::StrCat("EnvSim.Configure at ", address)));
+  if (config.before_start) {
+    COSAFE_RETURN_IF_ERROR(core::Annotate(config.before_start(),
+                                          absl::StrCat("env-sim env_id ", config.env_id, " at ",
+                                                       address)));
+  }
   envsim::StartRequest start;
   start.set_run_id(config.run_id);
   start.set_env_id(config.env_id);
@@ -279,6 +284,13 @@ bool RemoteClusterControl::RecoverEnvSim(const EnvSimRunConfig& config) {
   envsim::ConfigureResponse configured;
   grpc::Status c =
       stub->Configure(ContextWithDeadline(options_.call_deadline_ms).get(), configure, &configured);
+  if (c.ok() && config.before_start) {
+    if (absl::Status ready = config.before_start(); !ready.ok()) {
+      COSAFE_LOG_WARN("remote cluster: run {}: restarting env-sim env_id {} at {}: {}",
+                      config.run_id, config.env_id, address, ready.ToString());
+      return false;
+    }
+  }
   if (c.ok()) {
     envsim::StartRequest start;
     start.set_run_id(config.run_id);

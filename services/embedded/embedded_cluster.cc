@@ -93,6 +93,7 @@ absl::Status EmbeddedCluster::StartEnvSim(const EnvSimRunConfig& config) {
   COSAFE_ASSIGN_OR_RETURN(EnvSimOptions o, EnvSimOptionsFromConfig(ToEnvSimConfig(config)));
   COSAFE_ASSIGN_OR_RETURN(std::unique_ptr<EnvSimService> service,
                           EnvSimService::Create(bus_.get(), std::move(o)));
+  if (config.before_start) COSAFE_RETURN_IF_ERROR(config.before_start());
   absl::MutexLock lock(&mu_);
   RunServices& run = runs_[config.run_id];
   if (run.env) return absl::AlreadyExistsError(absl::StrCat("run ", config.run_id, " has an env-sim"));

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 
 #include "absl/status/status.h"
@@ -42,6 +43,14 @@ struct EnvSimRunConfig {
   int num_envs = 0;                               // instances of this env-sim; 0 = the spec's num_envs
   int64_t max_transitions = 0;                    // env transitions to run, >= 1
   uint64_t first_step = 0;                        // vector step of the first observation; default 0
+  // Called once the env-sim is configured (its Transition publisher
+  // exists) and before it starts stepping; an error aborts the start. The
+  // learner waits here until its Transition subscription has matched the
+  // new publisher: the env-sim's own match check can be satisfied by the
+  // subscription of a learner process that died (DDS keeps it until its
+  // lease expires), and a volatile topic would lose what the new learner
+  // had not matched yet. Empty = no wait.
+  std::function<absl::Status()> before_start;
 };
 
 // Counters of a run's services (zero where a service is not running).

@@ -177,8 +177,32 @@ struct EnvSimShards {
 // `num_envs` instances split over them. Shard 0 keeps the run's VecEnv
 // seed; shard k > 0 uses DeriveSeed(seed, 31 + k). Each shard's budget is
 // the vector steps the run needs times its instances.
-absl::StatusOr<EnvSimShards> StartEnvSims(ClusterControl* cluster, const EnvSimRunConfig& base,
-                                          int num_envs) {
+// How long an env-sim's start waits for the learner's Transition
+// subscription to match its publisher (EnvSimRunConfig::before_start).
+constexpr absl::Duration kTransitionMatchTimeout = absl::Seconds(15);
+
+// The before_start of env_id k: waits until `transitions` has matched at
+// least k + 1 publishers (env-sims 0..k are configured).
+std::function<absl::Status()> WaitForTransitionPublishers(
+    transport::Subscriber<transport::TransitionBatch>& transitions, int k) {
+  return [&transitions, k]() -> absl::Status {
+    const absl::Time until = absl::Now() + kTransitionMatchTimeout;
+    while (transitions.matched_publishers() < k + 1) {
+      if (absl::Now() >= until) {
+        return absl::DeadlineExceededError(absl::StrCat(
+            "the learner's Transition subscription matched ", transitions.matched_publishers(),
+            " publisher(s) within ", absl::FormatDuration(kTransitionMatchTimeout), ", expected ",
+            k + 1, " (are the env-sims on the learner's transport and domain?)"));
+      }
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    return absl::OkStatus();
+  };
+}
+
+absl::StatusOr<EnvSimShards> StartEnvSims(
+    ClusterControl* cluster, const EnvSimRunConfig& base, int num_envs,
+    transport::Subscriber<transport::TransitionBatch>& transitions) {
   // More env-sims than instances: the extra ones stay idle for this run.
   COSAFE_ASSIGN_OR_RETURN(const std::vector<int> shards,
                           SplitEnvs(num_envs, std::min(cluster->EnvSimCount(), num_envs)));
@@ -191,6 +215,7 @@ absl::StatusOr<EnvSimShards> StartEnvSims(ClusterControl* cluster, const EnvSimR
     env.num_envs = shards[k];
     env.seed = k == 0 ? base.seed : core::DeriveSeed(base.seed, kEnvShardSeedStream + k);
     env.max_transitions = shards.size() == 1 ? base.max_transitions : vector_steps * shards[k];
+    env.before_start = WaitForTransitionPublishers(transitions, static_cast<int>(k));
     COSAFE_RETURN_IF_ERROR(cluster->StartEnvSim(env));
     out.configs.push_back(env);
   }
@@ -583,7 +608,7 @@ absl::Status LearnerService::ExecuteOffPolicy(Run& run) {
   env.spec = run.spec;
   env.seed = run.seed;
   env.max_transitions = total;
-  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims, StartEnvSims(cluster_, env, n));
+  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims, StartEnvSims(cluster_, env, n, *transitions));
 
   TransitionFeed feed(n);
   rl::EpisodeTracker tracker(n);
@@ -768,7 +793,8 @@ absl::Status LearnerService::ExecuteQFilter(Run& run) {
   env.spec = run.spec;
   env.seed = opts.seed;
   env.max_transitions = opts.total_steps;
-  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims, StartEnvSims(cluster_, env, opts.num_envs));
+  COSAFE_ASSIGN_OR_RETURN(EnvSimShards env_sims,
+                          StartEnvSims(cluster_, env, opts.num_envs, *transitions));
 
   // ---- training -----------------------------------------------------------
   TransitionFeed feed(opts.num_envs);

@@ -263,6 +263,14 @@ class SubscriberState {
     reader_ = reader;
   }
 
+  int matched_publishers() {
+    std::lock_guard<std::mutex> lock(pump_mu_);
+    if (reader_ <= 0) return 0;
+    dds_subscription_matched_status_t status;
+    if (dds_get_subscription_matched_status(reader_, &status) < 0) return 0;
+    return static_cast<int>(status.current_count);
+  }
+
   // Moves samples from the DDS reader into the queue (all of them, or as
   // many as fit for a back-pressuring subscriber; `for_consumer`: a
   // consumer waits on an empty queue, so one more may move); after
@@ -686,6 +694,7 @@ class CycloneSubscriber final : public ErasedSubscriber {
     return state_->TakeAll(max_samples);
   }
   SubscriberStats stats() const override { return state_->stats(); }
+  int matched_publishers() const override { return state_->matched_publishers(); }
 
  private:
   std::shared_ptr<SubscriberState> state_;

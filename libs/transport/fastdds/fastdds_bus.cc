@@ -503,6 +503,14 @@ class ReaderCore : public std::enable_shared_from_this<ReaderCore> {
     }
   }
 
+  int matched_publishers() {
+    std::lock_guard<std::mutex> lock(pump_mu_);
+    if (reader_ == nullptr) return 0;
+    dds::SubscriptionMatchedStatus status;
+    if (reader_->get_subscription_matched_status(status) != ReturnCode_t::RETCODE_OK) return 0;
+    return status.current_count;
+  }
+
   // Moves samples from the DataReader into the queue. Never blocks: if
   // another thread is draining, it is told to drain again and this returns.
   void Pump() {
@@ -764,6 +772,7 @@ class FastDdsSubscriber final : public ErasedSubscriber {
     return core_->TakeAll(max_samples);
   }
   SubscriberStats stats() const override { return core_->stats(); }
+  int matched_publishers() const override { return core_->matched_publishers(); }
 
  private:
   std::shared_ptr<ReaderCore> core_;

@@ -464,6 +464,23 @@ TEST_P(BusContractTest, EveryTypeRefusesBadSamplesAndOtherRuns) {
   }
 }
 
+TEST_P(BusContractTest, MatchedPublishersCountsThePublishersOfTheTopic) {
+  auto sub = bus_->CreateSubscriber<ObservationBatch>("matched_pubs", "batch");
+  ASSERT_TRUE(sub.ok());
+  EXPECT_EQ((*sub)->matched_publishers(), 0);
+  std::unique_ptr<Bus> other = NewBus();
+  ASSERT_NE(other, nullptr);
+  auto a = bus_->CreatePublisher<ObservationBatch>("matched_pubs", "batch");
+  auto b = other->CreatePublisher<ObservationBatch>("matched_pubs", "batch");
+  auto elsewhere = bus_->CreatePublisher<ObservationBatch>("matched_pubs_other", "batch");
+  ASSERT_TRUE(a.ok() && b.ok() && elsewhere.ok());
+  EXPECT_TRUE(WaitFor([&] { return (*sub)->matched_publishers() == 2; }))
+      << (*sub)->matched_publishers();
+  a->reset();
+  EXPECT_TRUE(WaitFor([&] { return (*sub)->matched_publishers() == 1; }))
+      << (*sub)->matched_publishers();
+}
+
 TEST_P(BusContractTest, EverySubscriberGetsEverySample) {
   constexpr uint64_t kN = 1000;
   const QosProfile qos = ReliableQueue(32, absl::Seconds(10));
