@@ -1,12 +1,15 @@
 // Runs a shell command for the system tests and collects its exit code and
 // its stdout + stderr; with `echo`, the output is also copied to this
 // process's stderr as it comes (progress of long runs in the test log).
+// ReadTextFile reads a log or output file back.
 #pragma once
 
 #include <sys/wait.h>
 
 #include <array>
 #include <cstdio>
+#include <fstream>
+#include <sstream>
 #include <string>
 
 namespace cosafe::testing {
@@ -29,6 +32,14 @@ inline CommandResult RunCommand(const std::string& command, bool echo = false) {
   const int status = pclose(pipe);
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
+}
+
+// The whole content of a text file ("" when it cannot be read).
+inline std::string ReadTextFile(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
 }
 
 }  // namespace cosafe::testing

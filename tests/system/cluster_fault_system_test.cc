@@ -32,37 +32,22 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/store/metrics_store.h"
+#include "tests/support/run_command.h"
 #include "libs/store/sqlite.h"
 
 namespace {
 
 using ::testing::HasSubstr;
 
-struct Result {
-  int exit_code = -1;
-  std::string output;
-};
+using Result = cosafe::testing::CommandResult;
 
-Result Shell(const std::string& command) {
-  Result r;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return r;
-  std::array<char, 4096> buf{};
-  size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) r.output.append(buf.data(), n);
-  const int status = pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
+Result Shell(const std::string& command) { return cosafe::testing::RunCommand(command); }
 
 std::string Launcher() { return std::string(COSAFE_SOURCE_DIR) + "/deploy/local/cosafe-local-cluster"; }
 std::string Quickstart() { return std::string(COSAFE_SOURCE_DIR) + "/examples/quickstart.yaml"; }
 
 std::string ReadFile(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
+  return cosafe::testing::ReadTextFile(p.string());
 }
 
 std::set<std::string> ShmEntries() {
@@ -167,19 +152,19 @@ class ClusterFaultTest : public ::testing::Test {
   std::string SubmitOut() const { return (dir_ / "submit.out").string(); }
 
   // `cosafe submit --watch` of the quickstart with `steps` training steps in
-  // the background; returns once the run trains.
+  // the background; returns once the run has logged two training-metric
+  // points (past the random warm-up, so that there is something to lose).
   std::thread SubmitAndWaitForTraining(int64_t steps) {
     const std::string cmd = std::string(COSAFE_BINARY) + " submit " + Quickstart() +
                             " --variant quick --set budget.total_steps=" + std::to_string(steps) +
                             " --watch --server " + Learner() + " > " + SubmitOut() + " 2>&1";
     std::thread t([cmd] { (void)Shell(cmd); });
-    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(90);
-    while (std::chrono::steady_clock::now() < until &&
-           ReadFile(SubmitOut()).find("train") == std::string::npos) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(180);
+    while (std::chrono::steady_clock::now() < until) {
+      const std::string id = std::filesystem::exists(Db()) ? OnlyRunId(Db()) : "";
+      if (!id.empty() && ReadRun(Db(), id).train_points >= 2) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
     }
-    // Past the random warm-up (1000 steps), so that points were logged.
-    std::this_thread::sleep_for(std::chrono::seconds(4));
     return t;
   }
   // SIGKILL, `down_s` seconds down, started again.

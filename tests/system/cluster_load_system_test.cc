@@ -25,33 +25,18 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "libs/store/metrics_store.h"
+#include "tests/support/run_command.h"
 
 namespace {
 
 using ::testing::HasSubstr;
 
-struct Result {
-  int exit_code = -1;
-  std::string output;
-};
+using Result = cosafe::testing::CommandResult;
 
-Result Shell(const std::string& command) {
-  Result r;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return r;
-  std::array<char, 4096> buf{};
-  size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) r.output.append(buf.data(), n);
-  const int status = pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
+Result Shell(const std::string& command) { return cosafe::testing::RunCommand(command); }
 
 std::string ReadFile(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
+  return cosafe::testing::ReadTextFile(p.string());
 }
 
 constexpr int kEnvSims = 8;
