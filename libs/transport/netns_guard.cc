@@ -11,6 +11,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <cstring>
 
 #include "absl/status/status.h"
@@ -18,6 +19,8 @@
 
 namespace cosafe::transport {
 namespace {
+
+constexpr uint32_t kMinVethNetmask = 0xffffff00u;  // /24
 
 // The kernel driver of `interface` (ETHTOOL_GDRVINFO), "" when unknown.
 std::string DriverOf(const std::string& interface) {
@@ -87,10 +90,16 @@ bool IsLoopbackOrIsolatedVethAddress(const std::string& ipv4) {
   if (inet_pton(AF_INET, ipv4.c_str(), &a) != 1) return false;
   const uint32_t address = ntohl(a.s_addr);
   if ((address >> 24) == 127) return true;
+  const char* opt_in = std::getenv(kAllowVethEnv);
+  if (opt_in == nullptr || std::string(opt_in) != "1") return false;
   const absl::StatusOr<std::vector<VethSubnet>> subnets = IsolatedVethSubnets();
   if (!subnets.ok()) return false;
   for (const VethSubnet& s : *subnets) {
-    if ((address & s.netmask) == (s.address & s.netmask)) return true;
+    if (s.netmask < kMinVethNetmask) continue;  // wider than /24
+    const uint32_t host = address & ~s.netmask;
+    if ((address & s.netmask) == (s.address & s.netmask) && host != 0 && host != ~s.netmask) {
+      return true;
+    }
   }
   return false;
 }

@@ -73,7 +73,12 @@ absl::Status DistributedLearner::Start(const std::function<bool()>& stop_request
     if (reachable.ok()) break;
     if (!absl::IsUnavailable(reachable) || left <= 500) return reachable;
   }
-  COSAFE_RETURN_IF_ERROR(FailOrphanedRuns());
+  // The store's answer does not stop the learner: a run it could not mark
+  // stays RUNNING and is found again at the next start.
+  if (absl::Status orphans = FailOrphanedRuns(); !orphans.ok()) {
+    COSAFE_LOG_WARN("learner: checking for runs a previous learner left RUNNING: {}",
+                    orphans.ToString());
+  }
   return learner_->Start();
 }
 

@@ -278,7 +278,19 @@ bool RemoteClusterControl::RecoverEnvSim(const EnvSimRunConfig& config) {
   r.set_env_id(config.env_id);
   envsim::EnvSimStats out;
   const grpc::Status s = stub->GetStats(ContextWithDeadline(1000).get(), r, &out);
-  if (s.error_code() != grpc::StatusCode::NOT_FOUND) return false;
+  const auto release = [&] {
+    envsim::ReleaseRequest rr;
+    rr.set_run_id(config.run_id);
+    rr.set_env_id(config.env_id);
+    envsim::ReleaseResponse released;
+    (void)stub->Release(ContextWithDeadline(options_.call_deadline_ms).get(), rr, &released);
+  };
+  // Lost (restarted, idle), or configured but not stepping (a recovery
+  // whose Start failed, or a worker that failed): released and started again.
+  const bool stalled = s.ok() && (out.state() == envsim::ENV_SIM_STATE_CONFIGURED ||
+                                  out.state() == envsim::ENV_SIM_STATE_FAILED);
+  if (s.error_code() != grpc::StatusCode::NOT_FOUND && !stalled) return false;
+  if (stalled) release();
   envsim::ConfigureRequest configure;
   *configure.mutable_config() = ToEnvSimConfig(config);
   envsim::ConfigureResponse configured;
@@ -288,6 +300,7 @@ bool RemoteClusterControl::RecoverEnvSim(const EnvSimRunConfig& config) {
     if (absl::Status ready = config.before_start(); !ready.ok()) {
       COSAFE_LOG_WARN("remote cluster: run {}: restarting env-sim env_id {} at {}: {}",
                       config.run_id, config.env_id, address, ready.ToString());
+      release();
       return false;
     }
   }
@@ -301,6 +314,7 @@ bool RemoteClusterControl::RecoverEnvSim(const EnvSimRunConfig& config) {
   if (!c.ok()) {
     COSAFE_LOG_WARN("remote cluster: run {}: restarting env-sim env_id {} at {}: {}",
                     config.run_id, config.env_id, address, c.error_message());
+    release();  // the next check finds it NOT_FOUND and tries again
     return false;
   }
   ++reconfigures_;

@@ -268,13 +268,15 @@ absl::StatusOr<transport::TransitionBatch> NextTransition(
           absl::FormatDuration(timeout), " (at env step ", steps, ")"));
     }
     if (now >= next_check) {
+      // Re-armed only here and by a joined step (the return above): the
+      // other shards' batches keep arriving while one env-sim is dead.
       RecoverLaggingEnvSim(cluster, shards);
       next_check = absl::Now() + kEnvSimRecoveryCheck;
+      continue;  // the recovery took time: re-read the clock
     }
     std::optional<transport::TransitionBatch> t = sub.Take(std::min(deadline, next_check) - now);
     if (!t.has_value()) continue;
     COSAFE_RETURN_IF_ERROR(joiner.Push(*std::move(t)));
-    next_check = absl::Now() + kEnvSimRecoveryCheck;
   }
 }
 

@@ -11,6 +11,7 @@
 // `cosafe submit FILE --server HOST:PORT` and `cosafe watch RUN --server
 // HOST:PORT` talk to the Experiments API.
 #include <signal.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <string>
@@ -84,7 +85,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--instance-id", distributed.learner.instance_id,
                  "distributed: this learner's id, tagged on its runs; a restart with the same id "
-                 "marks the runs it left RUNNING as FAILED (default: the --listen address)");
+                 "marks the runs it left RUNNING as FAILED (default: HOSTNAME/--listen)");
   metrics->excludes(experiment);
   // TLS and token of the Experiments API; the same certificate, key and
   // token (with --tls-ca) on the calls to the services in distributed mode.
@@ -123,7 +124,13 @@ int main(int argc, char** argv) {
   }
 
   if (is_distributed) {
-    if (distributed.learner.instance_id.empty()) distributed.learner.instance_id = listen;
+    if (distributed.learner.instance_id.empty()) {
+      // Host and listen address: learners on two hosts listening on the
+      // same HOST:PORT (0.0.0.0:50051) do not take each other's runs.
+      char host[256] = {};
+      if (gethostname(host, sizeof(host) - 1) != 0) host[0] = '\0';
+      distributed.learner.instance_id = std::string(host) + "/" + listen;
+    }
     if (absl::Status s = ValidateDistributedLearnerOptions(distributed); !s.ok()) {
       return Fail(s, 2);
     }

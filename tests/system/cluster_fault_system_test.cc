@@ -50,11 +50,18 @@ std::string ReadFile(const std::filesystem::path& p) {
   return cosafe::testing::ReadTextFile(p.string());
 }
 
+// The DDS shared-memory segments and locks in /dev/shm (Fast DDS
+// fastrtps_* / sem.fastrtps_* / fast_datasharing*, Cyclone/iceoryx iceoryx*
+// and cyclone*). /dev/shm is shared with tests running beside this one, so
+// only names of this kind count.
 std::set<std::string> ShmEntries() {
   std::set<std::string> names;
   std::error_code ec;
   for (const auto& e : std::filesystem::directory_iterator("/dev/shm", ec)) {
-    names.insert(e.path().filename().string());
+    const std::string name = e.path().filename().string();
+    for (const char* prefix : {"fastrtps", "sem.fastrtps", "fast_datasharing", "iceoryx", "cyclone"}) {
+      if (name.rfind(prefix, 0) == 0) names.insert(name);
+    }
   }
   return names;
 }
@@ -160,11 +167,14 @@ class ClusterFaultTest : public ::testing::Test {
                             " --watch --server " + Learner() + " > " + SubmitOut() + " 2>&1";
     std::thread t([cmd] { (void)Shell(cmd); });
     const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(180);
-    while (std::chrono::steady_clock::now() < until) {
+    bool training = false;
+    while (!training && std::chrono::steady_clock::now() < until) {
       const std::string id = std::filesystem::exists(Db()) ? OnlyRunId(Db()) : "";
-      if (!id.empty() && ReadRun(Db(), id).train_points >= 2) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+      training = !id.empty() && ReadRun(Db(), id).train_points >= 2;
+      if (!training) std::this_thread::sleep_for(std::chrono::milliseconds(500));
     }
+    EXPECT_TRUE(training) << "the run did not log two training points within 180 s; the fault "
+                             "would not land mid-training";
     return t;
   }
   // SIGKILL, `down_s` seconds down, started again.

@@ -135,9 +135,12 @@ def main():
                          "--policy-server", policy, "--safety-filter", filt, "--env-sim", env]
              + dds_a, learner, "cosafe.experiments.v1.Experiments"),
         ]
+        # The opt-in of libs/transport/netns_guard.h for the veth addresses.
+        env = dict(os.environ, COSAFE_DDS_ALLOW_VETH="1")
         for name, argv, address, health in services:
             log = open(os.path.join(work, f"{name}.log"), "wb")
-            procs.append((name, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)))
+            procs.append((name, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                                 env=env)))
             r = subprocess.run([binary("cosafe-health"), address, "--service", health,
                                 "--wait-ms", "30000"], capture_output=True, text=True)
             if r.returncode != 0:

@@ -504,11 +504,18 @@ class ReaderCore : public std::enable_shared_from_this<ReaderCore> {
   }
 
   int matched_publishers() {
-    std::lock_guard<std::mutex> lock(pump_mu_);
-    if (reader_ == nullptr) return 0;
-    dds::SubscriptionMatchedStatus status;
-    if (reader_->get_subscription_matched_status(status) != ReturnCode_t::RETCODE_OK) return 0;
-    return status.current_count;
+    int count = 0;
+    {
+      std::lock_guard<std::mutex> lock(pump_mu_);
+      dds::SubscriptionMatchedStatus status;
+      if (reader_ != nullptr &&
+          reader_->get_subscription_matched_status(status) == ReturnCode_t::RETCODE_OK) {
+        count = status.current_count;
+      }
+    }
+    // A Pump that found pump_mu_ held here left its samples to the holder.
+    if (pump_pending_.load()) Pump();
+    return count;
   }
 
   // Moves samples from the DataReader into the queue. Never blocks: if

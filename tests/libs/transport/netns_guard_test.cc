@@ -22,9 +22,11 @@ using ::testing::HasSubstr;
 
 // Runs `body` in a forked child inside a new network namespace set up by
 // `setup` (shell commands); returns the child's exit code (0 = body true).
-int InFreshNamespace(const char* setup, const std::function<bool()>& body) {
+int InFreshNamespace(const char* setup, const std::function<bool()>& body,
+                     bool opt_in = true) {
   const pid_t pid = fork();
   if (pid == 0) {
+    if (opt_in) setenv(kAllowVethEnv, "1", 1);
     if (unshare(CLONE_NEWNET) != 0) _exit(90);
     if (std::system(setup) != 0) _exit(91);
     _exit(body() ? 0 : 1);
@@ -55,8 +57,30 @@ TEST(NetnsGuardTest, VethSubnetOfAnIsolatedNamespaceIsAllowed) {
                                       (*subnets)[0].interface == "cosafe-a" &&
                                       IsLoopbackOrIsolatedVethAddress("10.77.0.1") &&
                                       IsLoopbackOrIsolatedVethAddress("10.77.0.2") &&
+                                      !IsLoopbackOrIsolatedVethAddress("10.77.0.0") &&
+                                      !IsLoopbackOrIsolatedVethAddress("10.77.0.3") &&
                                       !IsLoopbackOrIsolatedVethAddress("10.77.0.5") &&
                                       !IsLoopbackOrIsolatedVethAddress("8.8.8.8");
+                             }),
+            0);
+}
+
+TEST(NetnsGuardTest, WithoutTheOptInOrOnAWideSubnetOnlyLoopback) {
+  if (geteuid() != 0) GTEST_SKIP() << "needs root for unshare(CLONE_NEWNET)";
+  EXPECT_EQ(InFreshNamespace(
+                kVethSetup,
+                [] {
+                  return !IsLoopbackOrIsolatedVethAddress("10.77.0.1") &&
+                         IsLoopbackOrIsolatedVethAddress("127.0.0.1");
+                },
+                /*opt_in=*/false),
+            0);
+  EXPECT_EQ(InFreshNamespace("ip link set lo up && ip link add cosafe-a type veth peer name "
+                             "cosafe-b && ip addr add 10.0.0.1/8 dev cosafe-a",
+                             [] {
+                               return IsolatedVethSubnets().ok() &&
+                                      !IsLoopbackOrIsolatedVethAddress("10.0.0.2") &&
+                                      !IsLoopbackOrIsolatedVethAddress("10.200.1.1");
                              }),
             0);
 }

@@ -61,6 +61,7 @@ if(TARGET cosafe_transport_fastdds AND TARGET cosafe::limb_gateway_service
     COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     COSAFE_SECURITY_PEER="$<TARGET_FILE:cosafe_dds_security_peer_fastdds>")
   add_dependencies(${name} cosafe_dds_security_peer_fastdds)
+  set_tests_properties(${name} PROPERTIES RUN_SERIAL TRUE)  # it measures a 200 ms timeout
 endif()
 
 # The service binaries' --dds-security flags.
