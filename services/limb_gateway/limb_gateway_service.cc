@@ -855,8 +855,11 @@ struct LimbGatewayService::Impl {
   void Writer() {
     std::unique_lock<std::mutex> lock(sessions_mu);
     while (true) {
-      sessions_cv.wait_for(lock, std::chrono::milliseconds(100),
-                           [&] { return !finished.empty() || stop.load(); });
+      // The wait must release sessions_mu even while stopping: the loop's
+      // shutdown hands its last session over under it (HandOver) before it
+      // finalizes, and a wait whose predicate is already true never unlocks.
+      sessions_cv.wait_for(lock, std::chrono::milliseconds(stop.load() ? 2 : 100),
+                           [&] { return !finished.empty(); });
       if (finished.empty()) {
         if (stop.load() && state() == LimbLifecycle::kFinalized) return;
         continue;

@@ -4,10 +4,10 @@
 // killed with SIGKILL and started again (`restart NAME`), or the whole
 // cluster is stopped with SIGTERM.
 //
-//  * env-sim, safety-filter, metrics-store killed: the run continues and
-//    FINISHES; its training metrics have a point at every logging step
-//    from the first to the last and its training episodes are numbered
-//    without a gap (nothing lost; the store's keys (run, key, step) and
+//  * env-sim (alone, or one of two), safety-filter, metrics-store killed:
+//    the run continues and FINISHES; its training metrics have a point at
+//    every logging step from the first to the last and its training
+//    episodes are numbered without a gap (nothing lost; the store's keys (run, key, step) and
 //    (run, phase, episode) make a resent write replace, never duplicate).
 //  * learner killed: the restarted learner marks the run it left RUNNING as
 //    FAILED with the reason, keeps what was stored, and the cluster runs the
@@ -222,6 +222,22 @@ TEST_F(ClusterFaultTest, KilledEnvSimIsStartedAgainAndTheRunFinishes) {
   std::fprintf(stderr, "%s\n", out.c_str());
   EXPECT_THAT(out, HasSubstr("RUN_STATUS_FINISHED")) << Log("learner");
   EXPECT_THAT(Log("learner"), HasSubstr("lost the run; started again at step"));
+  const StoredRun run = ExpectCompleteRun(kSteps);
+  EXPECT_GE(run.env_sim_restarts, 1.0);
+}
+
+// One of two env-sims dies while the other keeps stepping (its batches keep
+// arriving, so only the joined steps stop): the dead one is still found and
+// started again.
+TEST_F(ClusterFaultTest, OneOfTwoEnvSimsKilledIsStartedAgainAndTheRunFinishes) {
+  Start("--transport fastdds --env-sims 2", 53551);
+  std::thread submit = SubmitAndWaitForTraining(kSteps);
+  Restart("env-sim-1", 3.0);
+  submit.join();
+  const std::string out = ReadFile(SubmitOut());
+  std::fprintf(stderr, "%s\n", out.c_str());
+  EXPECT_THAT(out, HasSubstr("RUN_STATUS_FINISHED")) << Log("learner");
+  EXPECT_THAT(Log("learner"), HasSubstr("env-sim env_id 1 lost the run; started again at step"));
   const StoredRun run = ExpectCompleteRun(kSteps);
   EXPECT_GE(run.env_sim_restarts, 1.0);
 }
