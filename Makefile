@@ -5,7 +5,7 @@ PRESET ?= release
 BUILD  := build/$(PRESET)
 JOBS   ?= $(shell nproc)
 
-.PHONY: all setup configure build test test-asan fuzz bench run demo clean
+.PHONY: all setup configure build test test-load test-asan fuzz bench run demo clean
 
 all: build
 
@@ -18,11 +18,17 @@ configure: setup
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS)
 
-# Every test: unit, integration, system and slow labels; then (release
-# only) the libFuzzer targets in their own clang build, 20 s each (make fuzz).
+# Every test: unit, integration, system and slow labels, but not the
+# cluster load test (label load: it measures the machine and must run alone;
+# `make test-load`); then (release only) the libFuzzer targets in their own
+# clang build, 20 s each (make fuzz).
 test: build
-	@ctest --test-dir $(BUILD) -j $(JOBS) --output-on-failure --timeout 900
+	@ctest --test-dir $(BUILD) -j $(JOBS) -LE '^load$$' --output-on-failure --timeout 900
 	@if [ "$(PRESET)" = release ]; then $(MAKE) --no-print-directory fuzz; fi
+
+# The 8-env-sim cluster load test, alone (docs/RELIABILITY.md).
+test-load: build
+	@ctest --test-dir $(BUILD) -L '^load$$' -V --timeout 900
 
 # The same suite under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-asan:

@@ -122,12 +122,16 @@ if(TARGET cosafe AND TARGET cosafe-learner AND TARGET cosafe-metrics-store
   cosafe_test(system_cluster_load_system_test
     SOURCES cluster_load_system_test.cc
     DEPS cosafe::store cosafe::core
-    LABELS system NETNS TIMEOUT 600)
+    LABELS load NETNS TIMEOUT 900)
   target_compile_definitions(system_cluster_load_system_test PRIVATE
     COSAFE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" COSAFE_BUILD_DIR="${PROJECT_BINARY_DIR}"
     COSAFE_BINARY="$<TARGET_FILE:cosafe>")
   add_dependencies(system_cluster_load_system_test cosafe cosafe-learner
     cosafe-metrics-store cosafe-health cosafe-env-sim cosafe-policy-server cosafe-safety-filter)
+  # A load test measures the machine: alone (12 processes on 2 cores starve
+  # whatever runs beside them, and are starved by it). Not in `make test`
+  # (label load): `make test-load`.
+  set_tests_properties(system_cluster_load_system_test PROPERTIES RUN_SERIAL TRUE)
 endif()
 
 # A network partition between two namespaces joined by a veth pair
