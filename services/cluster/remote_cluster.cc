@@ -197,6 +197,9 @@ envsim::EnvSim::Stub* RemoteClusterControl::StubFor(const std::string& address) 
 }
 
 absl::Status RemoteClusterControl::StartPolicyServer(const PolicyRunConfig& config) {
+  // Under check_mu_: the watchdog must not see the recorded run before its
+  // Configure returned (it would find it NOT_FOUND and configure it twice).
+  absl::MutexLock check(&check_mu_);
   policy::ConfigureRequest request;
   *request.mutable_config() = ToPolicyServerConfig(config);
   {
@@ -214,6 +217,7 @@ absl::Status RemoteClusterControl::StartPolicyServer(const PolicyRunConfig& conf
 }
 
 absl::Status RemoteClusterControl::StartSafetyFilter(const SafetyFilterRunConfig& config) {
+  absl::MutexLock check(&check_mu_);  // as in StartPolicyServer
   safetyfilter::ConfigureRequest request;
   *request.mutable_config() = ToSafetyFilterConfig(config);
   {

@@ -114,7 +114,7 @@ class RemoteClusterControl final : public ClusterControl {
   std::unique_ptr<::cosafe::policy::v1::PolicyServer::Stub> policy_;
   std::unique_ptr<::cosafe::safetyfilter::v1::SafetyFilter::Stub> filter_;
 
-  absl::Mutex check_mu_;  // held by a watchdog check, and by StopRun while it removes a run
+  absl::Mutex check_mu_;  // held by a watchdog check, by StartPolicyServer/StartSafetyFilter and by StopRun while it removes a run
   mutable absl::Mutex mu_;
   mutable std::vector<std::string> env_addresses_ ABSL_GUARDED_BY(mu_);
   mutable std::map<std::string, std::unique_ptr<::cosafe::envsim::v1::EnvSim::Stub>> env_stubs_
