@@ -95,7 +95,7 @@ absl::Status DistributedLearner::FailOrphanedRuns() {
     const std::string reason = absl::StrCat(
         "the learner (instance ", id,
         ") stopped while the run was RUNNING (killed or crashed); the restarted learner found "
-        "it and did not resume it (resuming from a checkpoint is not implemented): its metrics "
+        "it and failed it instead of resuming it (this learner does not resume runs): its metrics "
         "up to the crash are kept");
     cluster_->ReleaseOrphanRun(run.run_id);
     COSAFE_RETURN_IF_ERROR(metrics_->SetRunStatus(run.run_id, store::RunStatus::kFailed, reason));
